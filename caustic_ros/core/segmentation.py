@@ -1,0 +1,266 @@
+"""Caustic segmentation: per-pixel caustic probability and binary masks (paper Sec. 3.1).
+
+Every segmenter maps an ``(H, W, 3) uint8`` BGR image to an ``(H, W) float32``
+caustic probability in 0..1; :func:`mask_from_probability` turns that into the
+published mask, ``(H, W) uint8``, 255 = caustic.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from caustic_ros.core.image_format import to_bgr8
+from caustic_ros.core.model_contract import ModelContract
+from caustic_ros.errors import ConfigError, ModelError
+
+#: The paper's sliding window for training and testing (Sec. 4.1.1): 128 px, stride 32.
+SLIDING_WINDOW_SIZE = 128
+SLIDING_WINDOW_STRIDE = 32
+
+
+class Segmenter(Protocol):
+    """Anything that returns a caustic probability per pixel."""
+
+    name: str
+
+    def probability(self, image: np.ndarray) -> np.ndarray:
+        """``(H, W, 3) uint8`` BGR in, ``(H, W) float32`` probability in 0..1 out."""
+        ...
+
+
+def default_model_path() -> Path:
+    """The model shipped inside the package."""
+    return Path(__file__).resolve().parent.parent / "models" / "caustic_seg.onnx"
+
+
+def mask_from_probability(probability: np.ndarray, threshold: float = 0.5, margin_px: int = 0) -> np.ndarray:
+    """Threshold a probability map and optionally grow the caustic region.
+
+    Args:
+        probability: ``(H, W) float32`` in 0..1.
+        threshold: pixels with probability ``>= threshold`` are caustic.
+        margin_px: safety margin; the mask is dilated by a disc of this radius so that
+            feature detectors stay clear of caustic borders.
+
+    Returns:
+        ``(H, W) uint8``, 255 = caustic, 0 = clean.
+    """
+    mask = np.where(probability >= threshold, np.uint8(255), np.uint8(0))
+    if margin_px > 0:
+        size = 2 * margin_px + 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+        mask = cv2.dilate(mask, kernel)
+    return mask
+
+
+def probability_to_mono8(probability: np.ndarray) -> np.ndarray:
+    """``(H, W) float32`` 0..1 to ``(H, W) uint8`` 0..255 for the probability topic."""
+    return (np.clip(probability, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+class ThresholdSegmenter:
+    """The paper's thresholding baseline (Table 2): bright pixels are caustics.
+
+    Works on the L channel of CIELAB after a light blur; the probability is a soft
+    step around ``level`` so that the same threshold/margin logic applies.
+    """
+
+    name = "threshold"
+
+    def __init__(self, level: float = 0.75, *, adaptive: bool = True) -> None:
+        if not 0.0 < level < 1.0:
+            msg = f"threshold level must be in (0, 1), got {level}"
+            raise ConfigError(msg)
+        self.level = level
+        self.adaptive = adaptive
+
+    def probability(self, image: np.ndarray) -> np.ndarray:
+        bgr = to_bgr8(image)
+        lightness = cv2.cvtColor(bgr, cv2.COLOR_BGR2LAB)[:, :, 0].astype(np.float32) / 255.0
+        lightness = cv2.GaussianBlur(lightness, (5, 5), 0)
+        if self.adaptive:
+            # Scale to the image's own range so that exposure changes move the level.
+            low, high = np.percentile(lightness, (1.0, 99.5))
+            lightness = (lightness - low) / max(float(high - low), 1e-3)
+        return np.clip(0.5 + (lightness - self.level) * 10.0, 0.0, 1.0).astype(np.float32)
+
+
+class OnnxSegmenter:
+    """A segmentation network in ONNX following :mod:`caustic_ros.core.model_contract`.
+
+    One onnxruntime session per instance, created here and reused for every frame.
+    """
+
+    def __init__(
+        self,
+        model_path: str | os.PathLike[str] | None = None,
+        *,
+        threads: int = 0,
+        sliding_window: bool = False,
+        window: int = SLIDING_WINDOW_SIZE,
+        stride: int = SLIDING_WINDOW_STRIDE,
+        inference_scale: float = 1.0,
+    ) -> None:
+        """Load a model.
+
+        Args:
+            model_path: ONNX file; ``None`` picks the shipped default model.
+            threads: intra-op threads for onnxruntime; 0 lets onnxruntime choose.
+            sliding_window: run on ``window``-px tiles with ``stride`` and average the
+                overlaps (paper Sec. 4.1.1) instead of one full-frame pass.
+            inference_scale: resize the image by this factor before inference and
+                the probability back after; below 1 trades detail for speed.
+
+        Raises:
+            ModelError: the file is missing, not ONNX, or breaks the contract.
+            ConfigError: a numeric option is out of range.
+        """
+        path = Path(model_path) if model_path else default_model_path()
+        if threads < 0:
+            msg = f"threads must be >= 0, got {threads}"
+            raise ConfigError(msg)
+        if not 0.05 <= inference_scale <= 4.0:
+            msg = f"inference_scale must be in [0.05, 4], got {inference_scale}"
+            raise ConfigError(msg)
+        if sliding_window and (window < 8 or not 0 < stride <= window):
+            msg = f"sliding window needs window >= 8 and 0 < stride <= window, got {window}/{stride}"
+            raise ConfigError(msg)
+        if not path.is_file():
+            msg = f"segmentation model not found: {path}"
+            raise ModelError(msg)
+        try:
+            import onnxruntime as ort
+        except ImportError:
+            msg = "onnxruntime is not installed; install the package requirements (make setup)"
+            raise ModelError(msg) from None
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        try:
+            self._session = ort.InferenceSession(str(path), sess_options=options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own untyped errors for bad files
+            msg = f"cannot load segmentation model {path}: {str(exc).splitlines()[0]}"
+            raise ModelError(msg) from None
+        inputs = self._session.get_inputs()
+        if len(inputs) != 1 or len(inputs[0].shape) != 4:
+            msg = f"model {path.name} must take one (N, 3, H, W) input"
+            raise ModelError(msg)
+        self._input_name = inputs[0].name
+        self._output_name = self._session.get_outputs()[0].name
+        metadata = self._session.get_modelmeta().custom_metadata_map
+        self.contract = ModelContract.from_metadata(metadata)
+        self.metadata = dict(metadata)
+        self.path = path
+        self.name = f"onnx:{path.name}"
+        self.sliding_window = sliding_window
+        self.window = window
+        self.stride = stride
+        self.inference_scale = inference_scale
+        contract = self.contract
+        self._mean = np.asarray(contract.mean, np.float32).reshape(1, 3, 1, 1)
+        self._inv_std = (1.0 / np.asarray(contract.std, np.float32)).reshape(1, 3, 1, 1)
+
+    def probability(self, image: np.ndarray) -> np.ndarray:
+        bgr = to_bgr8(image)
+        height, width = bgr.shape[:2]
+        if self.inference_scale != 1.0:
+            size = (max(8, round(width * self.inference_scale)), max(8, round(height * self.inference_scale)))
+            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+        if self.sliding_window:
+            prob = self._sliding_window(bgr)
+        else:
+            prob = self._run(self._to_tensor(bgr[None]))[0]
+        if prob.shape != (height, width):
+            prob = cv2.resize(prob, (width, height), interpolation=cv2.INTER_LINEAR)
+        return prob
+
+    def _to_tensor(self, batch_bgr: np.ndarray) -> np.ndarray:
+        # (N, H, W, 3) uint8 -> (N, 3, H, W) float32 as the contract says.
+        if self.contract.color_order == "rgb":
+            batch_bgr = batch_bgr[..., ::-1]
+        tensor = batch_bgr.transpose(0, 3, 1, 2).astype(np.float32) * np.float32(1.0 / 255.0)
+        if self.contract.mean != (0.0, 0.0, 0.0) or self.contract.std != (1.0, 1.0, 1.0):
+            tensor = (tensor - self._mean) * self._inv_std
+        return np.ascontiguousarray(tensor)
+
+    def _run(self, tensor: np.ndarray) -> np.ndarray:
+        """``(N, 3, H, W)`` float32 -> ``(N, H, W)`` float32 probability."""
+        height, width = tensor.shape[2:]
+        multiple = self.contract.size_multiple
+        pad_h, pad_w = (-height) % multiple, (-width) % multiple
+        if pad_h or pad_w:
+            tensor = np.pad(tensor, ((0, 0), (0, 0), (0, pad_h), (0, pad_w)), mode="reflect")
+        try:
+            out = self._session.run([self._output_name], {self._input_name: tensor})[0]
+        except Exception as exc:  # onnxruntime raises untyped errors on shape mismatches
+            msg = f"model {self.path.name} failed on a {width}x{height} input: {str(exc).splitlines()[0]}"
+            raise ModelError(msg) from None
+        out = np.asarray(out, np.float32)
+        if out.ndim != 4 or out.shape[0] != tensor.shape[0] or out.shape[2:] != tensor.shape[2:]:
+            msg = f"model {self.path.name} returned shape {out.shape} for input {tensor.shape}"
+            raise ModelError(msg)
+        kind = self.contract.output
+        if kind == "logits2":
+            if out.shape[1] != 2:
+                msg = f"model {self.path.name} declares logits2 but returns {out.shape[1]} channels"
+                raise ModelError(msg)
+            prob = 1.0 / (1.0 + np.exp(out[:, 0] - out[:, 1]))
+        elif kind == "logit":
+            prob = 1.0 / (1.0 + np.exp(-out[:, 0]))
+        else:
+            prob = out[:, 0]
+        return prob[:, :height, :width].astype(np.float32, copy=False)
+
+    def _sliding_window(self, bgr: np.ndarray) -> np.ndarray:
+        height, width = bgr.shape[:2]
+        win, stride = self.window, self.stride
+        pad_h, pad_w = max(0, win - height), max(0, win - width)
+        if pad_h or pad_w:
+            bgr = cv2.copyMakeBorder(bgr, 0, pad_h, 0, pad_w, cv2.BORDER_REFLECT_101)
+        full_h, full_w = bgr.shape[:2]
+        ys = _window_starts(full_h, win, stride)
+        xs = _window_starts(full_w, win, stride)
+        total = np.zeros((full_h, full_w), np.float32)
+        count = np.zeros((full_h, full_w), np.float32)
+        corners = [(y, x) for y in ys for x in xs]
+        batch_size = 32
+        for start in range(0, len(corners), batch_size):
+            chunk = corners[start:start + batch_size]
+            tiles = np.stack([bgr[y:y + win, x:x + win] for y, x in chunk])
+            probs = self._run(self._to_tensor(tiles))
+            for (y, x), prob in zip(chunk, probs):
+                total[y:y + win, x:x + win] += prob
+                count[y:y + win, x:x + win] += 1.0
+        return (total / count)[:height, :width]
+
+
+def _window_starts(length: int, window: int, stride: int) -> list[int]:
+    starts = list(range(0, length - window + 1, stride))
+    if starts[-1] != length - window:
+        starts.append(length - window)
+    return starts
+
+
+def make_segmenter(
+    kind: str,
+    *,
+    model_path: str | None = None,
+    threads: int = 0,
+    sliding_window: bool = False,
+    inference_scale: float = 1.0,
+    threshold_level: float = 0.75,
+) -> Segmenter:
+    """Build a segmenter by name: ``onnx`` (a contract-following model) or ``threshold``."""
+    if kind == "onnx":
+        return OnnxSegmenter(model_path or None, threads=threads, sliding_window=sliding_window,
+                             inference_scale=inference_scale)
+    if kind == "threshold":
+        return ThresholdSegmenter(threshold_level)
+    msg = f"unknown segmenter {kind!r}; choose onnx or threshold"
+    raise ConfigError(msg)
