@@ -1,0 +1,60 @@
+"""``caustic-ros replay INPUT --output OUTPUT [--params FILE.yaml]``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "replay", help="copy a recorded bag and add a caustic mask for every camera frame",
+        description="Copy every message of INPUT unchanged into a new rosbag2 MCAP directory OUTPUT and add "
+                    "<cam>/caustic_mask (and optionally <cam>/caustic_probability) for every camera frame, "
+                    "stamped with the source image's header and log time. Writes OUTPUT/replay_summary.json.")
+    parser.add_argument("input", type=Path, metavar="INPUT", help="rosbag2 directory, .mcap, .db3 or ROS 1 .bag")
+    parser.add_argument("--output", required=True, type=Path, help="new rosbag2 directory (MCAP storage)")
+    parser.add_argument("--params", type=Path, metavar="FILE.yaml",
+                        help="ROS 2 parameter file of caustic_mask_node (the live node's)")
+    parser.add_argument("--cameras", nargs="+", metavar="CAM",
+                        help="camera namespaces to mask (default: the params file's, else every camera in the bag)")
+    parser.add_argument("--segmenter", choices=("onnx", "threshold"), help="overrides the params file")
+    parser.add_argument("--model", help="ONNX model path; overrides the params file")
+    parser.add_argument("--threshold", type=float, help="probability threshold; overrides the params file")
+    parser.add_argument("--margin", type=int, help="dilate masks by this many pixels; overrides the params file")
+    parser.add_argument("--threads", type=int, help="onnxruntime threads; overrides the params file")
+    parser.add_argument("--probability", action="store_true", help="also write <cam>/caustic_probability")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
+    parser.add_argument("--no-compression", action="store_true", help="store uncompressed MCAP chunks")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, only warnings and the summary line")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from caustic_ros.pipeline.mask_processor import MaskConfig
+    from caustic_ros.pipeline.params import load_mask_params
+    from caustic_ros.pipeline.replay import ReplayConfig, TerminalProgress, replay_bag
+
+    mask = MaskConfig()
+    cameras: tuple[str, ...] = ()
+    if args.params is not None:
+        params = load_mask_params(args.params)
+        mask, cameras = params.mask, params.cameras
+        if params.ignored:
+            print(f"caustic-ros replay: note: parameters not used by the mask stage: {', '.join(params.ignored)}",
+                  file=sys.stderr)
+    overrides = {"segmenter": args.segmenter, "model_path": args.model, "threshold": args.threshold,
+                 "margin_px": args.margin, "threads": args.threads, "publish_probability": args.probability or None}
+    mask = dataclasses.replace(mask, **{key: value for key, value in overrides.items() if value is not None})
+    if args.cameras:
+        cameras = tuple(args.cameras)
+    config = ReplayConfig(mask=mask, cameras=cameras, overwrite=args.overwrite, compress=not args.no_compression)
+    progress = TerminalProgress(sys.stderr)
+    if args.quiet:
+        progress.is_tty = False
+    summary = replay_bag(args.input, args.output, config=config, progress=progress)
+    print(summary.one_line())
+    print(f"summary: {summary.summary_path}")
+    return 0

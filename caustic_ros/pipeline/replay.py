@@ -1,0 +1,401 @@
+"""Offline replay: run the mask stage over a recorded bag and write a new bag.
+
+Every input message is copied unchanged (topic, type, log time, CDR bytes; see
+:mod:`caustic_ros.io.bag_reader` for ROS 1 inputs), and for every camera frame the
+same :class:`MaskProcessor` the live ``caustic_mask_node`` uses (paper Sec. 3.1)
+adds ``<cam>/caustic_mask`` (and optionally ``<cam>/caustic_probability``) with the
+source image's header and log time.
+
+The run's summary is stored inside the output bag directory as
+``replay_summary.json`` (rosbag2 readers ignore extra files there); it is written
+before the bag is moved into place, so a bag with a summary is a complete bag.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any, Protocol, TextIO
+
+import numpy as np
+
+from caustic_ros.errors import BagError, ConfigError, ImageEncodingError
+from caustic_ros.io.bag_reader import BagConnection, BagDamage, open_bag
+from caustic_ros.io.bag_writer import BagWriter, reliable_output_qos
+from caustic_ros.io.image_codec import decode_any, encode_image
+from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor, MaskResult
+from caustic_ros.pipeline.params import normalize_camera
+
+IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
+RAW_SUFFIX = "/image_raw"
+COMPRESSED_SUFFIX = "/image_raw/compressed"
+MASK_SUFFIX = "/caustic_mask"
+PROBABILITY_SUFFIX = "/caustic_probability"
+SUMMARY_FILE_NAME = "replay_summary.json"
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayConfig:
+    """What a replay does.
+
+    Attributes:
+        mask: the mask stage's parameters (the live node's).
+        cameras: camera namespaces to process; empty finds them from the bag's
+            ``<cam>/image_raw`` and ``<cam>/image_raw/compressed`` topics.
+        overwrite: replace an existing output bag (only once the new one is complete).
+        compress: zstd-compress the output's MCAP chunks.
+    """
+
+    mask: MaskConfig = dataclasses.field(default_factory=MaskConfig)
+    cameras: tuple[str, ...] = ()
+    overwrite: bool = False
+    compress: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraStream:
+    """One camera's image source in the bag and the topics the replay adds for it."""
+
+    camera: str
+    image_topic: str
+    image_msgtype: str
+    mask_topic: str
+    probability_topic: str
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraReport:
+    """Per-camera counts: frames masked, frames rejected, mean caustic fraction (0..1)."""
+
+    camera: str
+    image_topic: str
+    frames: int
+    rejected: int
+    mask_coverage_mean: float | None
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplaySummary:
+    """The outcome of :func:`replay_bag`; also stored as ``replay_summary.json``."""
+
+    input: str
+    output: str
+    input_format: str
+    byte_identical_passthrough: bool
+    messages_in: int
+    messages_out: int
+    cameras: tuple[CameraReport, ...]
+    frames: int
+    rejected: int
+    input_damaged: bool
+    damage: BagDamage | None
+    wall_seconds: float
+    frames_per_second: float
+    mask_seconds_mean: float | None
+    mask_coverage_mean: float | None
+    model_name: str
+    model_sha256: str | None
+    mask_config: MaskConfig
+    warnings: tuple[str, ...]
+
+    @property
+    def summary_path(self) -> Path:
+        return Path(self.output) / SUMMARY_FILE_NAME
+
+    def to_json(self) -> str:
+        """The summary as indented JSON."""
+        record = dataclasses.asdict(self)
+        record["cameras"] = {report.camera: {k: v for k, v in dataclasses.asdict(report).items() if k != "camera"}
+                             for report in self.cameras}
+        return json.dumps(record, indent=2, sort_keys=False) + "\n"
+
+    def one_line(self) -> str:
+        """A one-line human summary for the end of a run."""
+        per_camera = ", ".join(f"{report.camera or '/'} {report.frames}" for report in self.cameras)
+        coverage = "n/a" if self.mask_coverage_mean is None else f"{100.0 * self.mask_coverage_mean:.1f} %"
+        line = (f"{self.input} -> {self.output}: {self.messages_in} messages copied, {self.frames} masks "
+                f"({per_camera}), {self.rejected} rejected, {self.frames_per_second:.1f} frames/s, "
+                f"caustic coverage {coverage}")
+        if self.damage is not None:
+            lost = "unknown" if self.damage.lost_messages is None else str(self.damage.lost_messages)
+            line += f"; INPUT DAMAGED: {self.damage.unreadable_bytes} bytes unreadable, {lost} messages lost"
+        return line
+
+
+class ReplayProgress(Protocol):
+    """Receives progress while :func:`replay_bag` runs."""
+
+    def update(self, messages_done: int, messages_total: int | None, frames: int, elapsed: float) -> None: ...
+
+    def warn(self, text: str) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class TerminalProgress:
+    """A one-line ``\\r`` progress bar with frames per second on a terminal stream.
+
+    On a stream that is not a TTY it stays quiet until :meth:`close`, which prints the
+    final state once; warnings are always printed on their own lines.
+    """
+
+    def __init__(self, stream: TextIO | None = None, *, interval: float = 0.25, width: int = 28) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.is_tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.interval = interval
+        self.width = width
+        self._last_draw = -1.0
+        self._line = ""
+        self._drawn = False
+
+    def update(self, messages_done: int, messages_total: int | None, frames: int, elapsed: float) -> None:
+        self._line = self._format(messages_done, messages_total, frames, elapsed)
+        if self.is_tty and elapsed - self._last_draw >= self.interval:
+            self._last_draw = elapsed
+            self.stream.write("\r" + self._line + "\x1b[K")
+            self.stream.flush()
+            self._drawn = True
+
+    def warn(self, text: str) -> None:
+        if self._drawn:
+            self.stream.write("\r\x1b[K")
+        self.stream.write(f"warning: {text}\n")
+        self._drawn = False
+        self._last_draw = -1.0
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._line:
+            self.stream.write(("\r" if self._drawn else "") + self._line + ("\x1b[K" if self.is_tty else "") + "\n")
+            self.stream.flush()
+        self._drawn = False
+
+    def _format(self, done: int, total: int | None, frames: int, elapsed: float) -> str:
+        fps = frames / elapsed if elapsed > 0 else 0.0
+        if total:
+            fraction = min(1.0, done / total)
+            filled = int(round(fraction * self.width))
+            bar = "#" * filled + "-" * (self.width - filled)
+            return f"replay [{bar}] {100.0 * fraction:5.1f} % {done}/{total} msgs, {frames} frames, {fps:.1f} fps"
+        return f"replay {done} msgs, {frames} frames, {fps:.1f} fps"
+
+
+def find_camera_streams(connections: Iterable[BagConnection], cameras: Sequence[str] = ()) -> tuple[CameraStream, ...]:
+    """Pick each camera's image topic: ``<cam>/image_raw`` if recorded, else the compressed one.
+
+    Args:
+        connections: the bag's connections.
+        cameras: explicit camera namespaces; empty finds every camera in the bag.
+
+    Raises:
+        ConfigError: an explicit camera has no image topic in the bag.
+        BagError: no camera was given and the bag has no image topic.
+    """
+    sources: dict[str, dict[str, str]] = {}
+    for conn in connections:
+        if conn.msgtype == IMAGE_TYPE and conn.topic.endswith(RAW_SUFFIX):
+            sources.setdefault(conn.topic.removesuffix(RAW_SUFFIX), {})["raw"] = conn.topic
+        elif conn.msgtype == COMPRESSED_TYPE and conn.topic.endswith(COMPRESSED_SUFFIX):
+            sources.setdefault(conn.topic.removesuffix(COMPRESSED_SUFFIX), {})["compressed"] = conn.topic
+    wanted = [normalize_camera(cam) for cam in cameras] if cameras else sorted(sources)
+    if not wanted:
+        topics = ", ".join(sorted({conn.topic for conn in connections})) or "none"
+        msg = f"no camera image topics (<cam>{RAW_SUFFIX} or <cam>{COMPRESSED_SUFFIX}) in the bag; topics: {topics}"
+        raise BagError(msg)
+    streams = []
+    for cam in wanted:
+        found = sources.get(cam if cam != "/" else "", {})
+        cam = cam if cam != "/" else ""
+        if not found:
+            known = ", ".join(sorted(sources)) or "none"
+            msg = f"camera {cam or '/'} has no {RAW_SUFFIX} or {COMPRESSED_SUFFIX} topic in the bag (cameras there: {known})"
+            raise ConfigError(msg)
+        topic = found.get("raw") or found["compressed"]
+        msgtype = IMAGE_TYPE if "raw" in found else COMPRESSED_TYPE
+        streams.append(CameraStream(camera=cam, image_topic=topic, image_msgtype=msgtype,
+                                    mask_topic=cam + MASK_SUFFIX, probability_topic=cam + PROBABILITY_SUFFIX))
+    return tuple(streams)
+
+
+def replay_bag(input_path: str | Path, output_path: str | Path, *, config: ReplayConfig,
+               progress: ReplayProgress | None = None, processor: MaskProcessor | None = None) -> ReplaySummary:
+    """Copy a bag and add a caustic mask for every camera frame.
+
+    Args:
+        input_path: rosbag2 directory, ``.mcap``, ``.db3`` or ROS 1 ``.bag``; never written.
+        output_path: the new rosbag2 (MCAP) directory.
+        config: what to do.
+        progress: receives progress and warnings (e.g. :class:`TerminalProgress`).
+        processor: an already built mask stage to reuse; by default one is built
+            from ``config.mask``.
+
+    Returns:
+        The summary, also stored as ``OUTPUT/replay_summary.json``.
+
+    Raises:
+        BagError: the input cannot be read at all, or the output cannot be written.
+        ConfigError: a camera that is not in the bag, or invalid mask parameters.
+        ModelError: the segmentation model cannot be loaded or run.
+    """
+    input_path, output_path = Path(input_path), Path(output_path)
+    start = time.perf_counter()
+    warnings: list[str] = []
+
+    def warn(text: str) -> None:
+        warnings.append(text)
+        if progress is not None:
+            progress.warn(text)
+
+    with open_bag(input_path) as bag:
+        streams = find_camera_streams(bag.connections, config.cameras)
+        processor = processor or MaskProcessor(config.mask)
+        _refuse_output_topics_in_input(bag.connections, streams, processor.config.publish_probability)
+        with BagWriter(output_path, overwrite=config.overwrite, source=input_path,
+                       compress=config.compress) as writer:
+            copied = {id(conn): writer.add_connection(conn.topic, conn.msgtype, msgdef=conn.msgdef, rihs01=conn.rihs01,
+                                                      serialization_format=conn.serialization_format,
+                                                      offered_qos=conn.offered_qos)
+                      for conn in bag.connections}
+            stage = _MaskStage(streams, bag.connections, processor, writer, warn)
+            messages_in = 0
+            total = bag.message_count
+            for message in bag.messages():
+                writer.write_raw(copied[id(message.connection)], message.log_time_ns, message.data)
+                messages_in += 1
+                stage.handle(message.connection, message.log_time_ns, message.data, bag.deserialize)
+                if progress is not None:
+                    progress.update(messages_in, total, stage.frames_total, time.perf_counter() - start)
+            damage = bag.damage
+            if damage is not None:
+                lost = "an unknown number of" if damage.lost_messages is None else str(damage.lost_messages)
+                warn(f"input is damaged: {damage.reason}; {damage.unreadable_bytes} bytes unreadable, "
+                     f"{lost} messages lost; the readable part was processed")
+            wall = time.perf_counter() - start
+            summary = _summarise(input_path, output_path, bag.format.value, bag.byte_identical, messages_in,
+                                 writer.message_count, stage, damage, wall, processor, warnings)
+            writer.add_file(SUMMARY_FILE_NAME, summary.to_json().encode("utf-8"))
+    if progress is not None:
+        progress.close()
+    return summary
+
+
+def _refuse_output_topics_in_input(connections: Sequence[BagConnection], streams: Sequence[CameraStream],
+                                   with_probability: bool) -> None:
+    existing = {conn.topic for conn in connections}
+    for stream in streams:
+        clashes = [topic for topic in (stream.mask_topic, stream.probability_topic if with_probability else None)
+                   if topic in existing]
+        if clashes:
+            msg = (f"the input already has {clashes[0]}; replaying a replayed bag would mix two mask streams "
+                   f"on one topic (choose the cameras or replay the original recording)")
+            raise BagError(msg)
+
+
+class _MaskStage:
+    """Decodes camera frames, runs the processor and writes the mask messages."""
+
+    def __init__(self, streams: Sequence[CameraStream], connections: Sequence[BagConnection],
+                 processor: MaskProcessor, writer: BagWriter, warn: Any) -> None:
+        self.processor = processor
+        self.writer = writer
+        self.warn = warn
+        self.with_probability = processor.config.publish_probability
+        self.invert = processor.config.invert_mask
+        qos = reliable_output_qos()
+        self.streams = {stream.image_topic: stream for stream in streams}
+        self.by_connection = {id(conn): self.streams[conn.topic] for conn in connections
+                              if conn.topic in self.streams and conn.msgtype == self.streams[conn.topic].image_msgtype}
+        self.mask_conns = {stream.camera: writer.add_connection(stream.mask_topic, IMAGE_TYPE, offered_qos=qos)
+                           for stream in streams}
+        self.probability_conns = ({stream.camera: writer.add_connection(stream.probability_topic, IMAGE_TYPE,
+                                                                        offered_qos=qos) for stream in streams}
+                                  if self.with_probability else {})
+        self.frames = {stream.camera: 0 for stream in streams}
+        self.rejected = {stream.camera: 0 for stream in streams}
+        self.coverage_sum = {stream.camera: 0.0 for stream in streams}
+        self.mask_seconds = 0.0
+        self.frames_total = 0
+        self._warned: set[str] = set()
+        types = writer.typestore.types
+        self._image_type = types[IMAGE_TYPE]
+        self._header_type = types["std_msgs/msg/Header"]
+        self._time_type = types["builtin_interfaces/msg/Time"]
+
+    def handle(self, connection: BagConnection, log_time_ns: int, data: bytes | memoryview, deserialize: Any) -> None:
+        stream = self.by_connection.get(id(connection))
+        if stream is None:
+            return
+        try:
+            message = deserialize(data, stream.image_msgtype)
+            image = decode_any(message, stream.image_msgtype)
+            result = self.processor.process(image)
+        except (BagError, ImageEncodingError) as exc:
+            self._reject(stream, str(exc))
+            return
+        header = self._header_type(stamp=self._time_type(sec=message.header.stamp.sec,
+                                                         nanosec=message.header.stamp.nanosec),
+                                   frame_id=message.header.frame_id)
+        self.writer.write_message(self.mask_conns[stream.camera], log_time_ns, self._mono8(header, result.mask))
+        if self.with_probability and result.probability is not None:
+            self.writer.write_message(self.probability_conns[stream.camera], log_time_ns,
+                                      self._mono8(header, result.probability))
+        self._count(stream, result)
+
+    def _mono8(self, header: Any, array: np.ndarray) -> Any:
+        fields = encode_image(array, "mono8")
+        return self._image_type(header=header, height=fields.height, width=fields.width, encoding=fields.encoding,
+                                is_bigendian=fields.is_bigendian, step=fields.step,
+                                data=np.frombuffer(fields.data, np.uint8))
+
+    def _count(self, stream: CameraStream, result: MaskResult) -> None:
+        white = np.count_nonzero(result.mask) / result.mask.size
+        self.coverage_sum[stream.camera] += (1.0 - white) if self.invert else white
+        self.frames[stream.camera] += 1
+        self.frames_total += 1
+        self.mask_seconds += result.seconds
+
+    def _reject(self, stream: CameraStream, reason: str) -> None:
+        self.rejected[stream.camera] += 1
+        if stream.image_topic not in self._warned:
+            self._warned.add(stream.image_topic)
+            self.warn(f"skipping a bad frame on {stream.image_topic}: {reason} (further bad frames there are "
+                      f"only counted)")
+
+
+def _summarise(input_path: Path, output_path: Path, input_format: str, byte_identical: bool, messages_in: int,
+               messages_out: int, stage: _MaskStage, damage: BagDamage | None, wall: float,
+               processor: MaskProcessor, warnings: Sequence[str]) -> ReplaySummary:
+    reports = tuple(CameraReport(camera=stream.camera, image_topic=stream.image_topic, frames=stage.frames[stream.camera],
+                                 rejected=stage.rejected[stream.camera],
+                                 mask_coverage_mean=(stage.coverage_sum[stream.camera] / stage.frames[stream.camera]
+                                                     if stage.frames[stream.camera] else None))
+                    for stream in stage.streams.values())
+    frames = stage.frames_total
+    model_path = getattr(processor.segmenter, "path", None)
+    return ReplaySummary(
+        input=str(input_path), output=str(output_path), input_format=input_format,
+        byte_identical_passthrough=byte_identical, messages_in=messages_in, messages_out=messages_out,
+        cameras=reports, frames=frames, rejected=sum(stage.rejected.values()), input_damaged=damage is not None,
+        damage=damage, wall_seconds=round(wall, 3), frames_per_second=round(frames / wall, 2) if wall > 0 else 0.0,
+        mask_seconds_mean=stage.mask_seconds / frames if frames else None,
+        mask_coverage_mean=sum(stage.coverage_sum.values()) / frames if frames else None,
+        model_name=processor.segmenter.name, model_sha256=_sha256(Path(model_path)) if model_path else None,
+        mask_config=processor.config, warnings=tuple(warnings))
+
+
+def _sha256(path: Path) -> str | None:
+    try:
+        with path.open("rb") as stream:
+            return hashlib.file_digest(stream, "sha256").hexdigest()
+    except OSError:
+        return None
+
+
+__all__ = ["CameraReport", "CameraStream", "ReplayConfig", "ReplayProgress", "ReplaySummary", "TerminalProgress",
+           "find_camera_streams", "replay_bag"]

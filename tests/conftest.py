@@ -1,0 +1,177 @@
+"""Shared fixtures: small real bags written in ``tmp_path`` with rosbags' own writers."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+JAZZY = get_typestore(Stores.ROS2_JAZZY)
+NOETIC = get_typestore(Stores.ROS1_NOETIC)
+
+#: Every bag layout the replay accepts.
+BAG_KINDS = ("rosbag2_mcap", "rosbag2_sqlite3", "bare_mcap", "bare_db3", "rosbag1")
+
+WIDTH, HEIGHT = 64, 48
+FRAMES_PER_CAMERA = 4
+#: Log times trail header stamps, as a recorder receiving the frames would record them.
+LOG_DELAY_NS = 3_000_000
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordedMessage:
+    """One message as a ROS 2 reader must see it: ``data`` is its CDR (Jazzy) encoding."""
+
+    topic: str
+    msgtype: str
+    log_time_ns: int
+    stamp_ns: int
+    data: bytes
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordedBag:
+    """A bag on disk and what was recorded in it, in recording order."""
+
+    path: Path
+    kind: str
+    messages: tuple[RecordedMessage, ...]
+
+    def frames(self, topic: str) -> list[RecordedMessage]:
+        return [message for message in self.messages if message.topic == topic]
+
+
+def tree_digest(path: Path) -> str:
+    """sha256 over every file (name and bytes) under ``path``, or of the file itself."""
+    digest = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        digest.update(str(file.relative_to(path) if path.is_dir() else file.name).encode())
+        digest.update(file.read_bytes())
+    return digest.hexdigest()
+
+
+def _make(typestore: Any, msgtype: str, **values: Any) -> Any:
+    """A message of ``typestore``; field names matched case-insensitively (ROS 1 ``K`` vs ROS 2 ``k``)."""
+    names = [name for name, _ in typestore.fielddefs[msgtype][1]]
+    by_lower = {name.lower(): name for name in names}
+    kwargs = {by_lower[key.lower()]: value for key, value in values.items() if key.lower() in by_lower}
+    for name in names:
+        if name not in kwargs and name == "seq":
+            kwargs[name] = 0
+    return typestore.types[msgtype](**kwargs)
+
+
+def _header(typestore: Any, stamp_ns: int, frame_id: str) -> Any:
+    time_type = "builtin_interfaces/msg/Time"
+    stamp = typestore.types[time_type](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+    return _make(typestore, "std_msgs/msg/Header", stamp=stamp, frame_id=frame_id)
+
+
+def caustic_scene(index: int, channels: int) -> np.ndarray:
+    """``(H, W, 3)`` BGR or ``(H, W)`` mono uint8: dim seabed crossed by a bright moving band."""
+    rng = np.random.default_rng(index)
+    base = rng.integers(40, 80, size=(HEIGHT, WIDTH, 3), dtype=np.uint8)
+    column = 8 + 9 * index
+    base[:, column:column + 6] = 250
+    base[10 + index:14 + index, :] = 240
+    return base if channels == 3 else cv2.cvtColor(base, cv2.COLOR_BGR2GRAY)
+
+
+def _messages(typestore: Any, *, bad_frame: bool) -> list[tuple[str, str, int, int, Any]]:
+    """``(topic, msgtype, log_time_ns, stamp_ns, message)`` in recording order."""
+    out: list[tuple[str, str, int, int, Any]] = []
+    u8 = np.uint8
+    for i in range(FRAMES_PER_CAMERA):
+        stamp = 1_700_000_000 * 10**9 + i * 100_000_000
+        log = stamp + LOG_DELAY_NS
+        bgr = caustic_scene(i, 3)
+        left = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "left"), height=HEIGHT,
+                     width=WIDTH, encoding="bgr8", is_bigendian=0, step=WIDTH * 3, data=bgr.reshape(-1))
+        out.append(("/stereo/left/image_raw", "sensor_msgs/msg/Image", log, stamp, left))
+        # Rows padded to step = width + 4, as some camera drivers deliver them.
+        mono = caustic_scene(i + 1, 1)
+        padded = np.full((HEIGHT, WIDTH + 4), 7, u8)
+        padded[:, :WIDTH] = mono
+        right = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "right"), height=HEIGHT,
+                      width=WIDTH, encoding="mono8", is_bigendian=0, step=WIDTH + 4, data=padded.reshape(-1))
+        out.append(("/stereo/right/image_raw", "sensor_msgs/msg/Image", log + 1000, stamp, right))
+        ok, jpeg = cv2.imencode(".jpg", caustic_scene(i + 2, 3), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        assert ok
+        down = _make(typestore, "sensor_msgs/msg/CompressedImage", header=_header(typestore, stamp + 5, "down"),
+                     format="bgr8; jpeg compressed bgr8", data=np.frombuffer(jpeg.tobytes(), u8))
+        out.append(("/down/image_raw/compressed", "sensor_msgs/msg/CompressedImage", log + 2000, stamp + 5, down))
+        info = _make(typestore, "sensor_msgs/msg/CameraInfo", header=_header(typestore, stamp, "left"), height=HEIGHT,
+                     width=WIDTH, distortion_model="plumb_bob", d=np.zeros(5), k=np.eye(3).reshape(-1),
+                     r=np.eye(3).reshape(-1), p=np.eye(3, 4).reshape(-1), binning_x=0, binning_y=0,
+                     roi=_make(typestore, "sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=0,
+                               width=0, do_rectify=False))
+        out.append(("/stereo/left/camera_info", "sensor_msgs/msg/CameraInfo", log + 3000, stamp, info))
+        note = _make(typestore, "std_msgs/msg/String", data=f"depth {1.5 + i / 10:.2f} m")
+        out.append(("/notes", "std_msgs/msg/String", log + 4000, log + 4000, note))
+    if bad_frame:
+        stamp = 1_700_000_000 * 10**9 + FRAMES_PER_CAMERA * 100_000_000
+        broken = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "left"), height=HEIGHT,
+                       width=WIDTH, encoding="bgr8", is_bigendian=0, step=WIDTH * 3,
+                       data=np.zeros(100, u8))  # far fewer bytes than height * step
+        out.append(("/stereo/left/image_raw", "sensor_msgs/msg/Image", stamp + LOG_DELAY_NS, stamp, broken))
+    return out
+
+
+def write_bag(path: Path, kind: str, *, bad_frame: bool = False) -> RecordedBag:
+    """Write the standard test recording at ``path`` in layout ``kind`` (see :data:`BAG_KINDS`)."""
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+
+    typestore = NOETIC if kind == "rosbag1" else JAZZY
+    messages = _messages(typestore, bad_frame=bad_frame)
+    expected = [RecordedMessage(topic, msgtype, log, stamp, bytes(JAZZY.serialize_cdr(msg, msgtype)))
+                for (topic, msgtype, log, stamp, msg), (_, _, _, _, msg)
+                in zip(messages, _messages(JAZZY, bad_frame=bad_frame))]
+    if kind == "rosbag1":
+        with Writer1(path) as writer:
+            conns: dict[str, Any] = {}
+            for topic, msgtype, log, _, msg in messages:
+                if topic not in conns:
+                    conns[topic] = writer.add_connection(topic, msgtype, typestore=NOETIC)
+                writer.write(conns[topic], log, NOETIC.serialize_ros1(msg, msgtype))
+        return RecordedBag(path, kind, tuple(expected))
+    plugin = StoragePlugin.SQLITE3 if kind in ("rosbag2_sqlite3", "bare_db3") else StoragePlugin.MCAP
+    bag_dir = path if kind.startswith("rosbag2") else path.parent / f"{path.stem}_dir"
+    with Writer2(bag_dir, version=9, storage_plugin=plugin) as writer:
+        conns = {}
+        for topic, msgtype, log, _, msg in messages:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=JAZZY)
+            writer.write(conns[topic], log, JAZZY.serialize_cdr(msg, msgtype))
+    if kind.startswith("bare"):
+        storage = next(bag_dir.glob("*.mcap" if plugin == StoragePlugin.MCAP else "*.db3"))
+        storage.rename(path)
+        for leftover in bag_dir.iterdir():
+            leftover.unlink()
+        bag_dir.rmdir()
+    return RecordedBag(path, kind, tuple(expected))
+
+
+def bag_path(tmp_path: Path, kind: str) -> Path:
+    """Where a bag of ``kind`` goes inside ``tmp_path``."""
+    suffix = {"bare_mcap": ".mcap", "bare_db3": ".db3", "rosbag1": ".bag"}.get(kind, "")
+    return tmp_path / f"dive_{kind}{suffix}"
+
+
+@pytest.fixture
+def recorded_bag(tmp_path: Path) -> Callable[..., RecordedBag]:
+    """Factory: ``recorded_bag(kind, bad_frame=False)`` writes a bag into ``tmp_path``."""
+
+    def factory(kind: str, *, bad_frame: bool = False) -> RecordedBag:
+        return write_bag(bag_path(tmp_path, kind), kind, bad_frame=bad_frame)
+
+    return factory
