@@ -75,41 +75,43 @@ def _header(typestore: Any, stamp_ns: int, frame_id: str) -> Any:
     return _make(typestore, "std_msgs/msg/Header", stamp=stamp, frame_id=frame_id)
 
 
-def caustic_scene(index: int, channels: int) -> np.ndarray:
-    """``(H, W, 3)`` BGR or ``(H, W)`` mono uint8: dim seabed crossed by a bright moving band."""
+def caustic_scene(index: int, channels: int, width: int = WIDTH, height: int = HEIGHT) -> np.ndarray:
+    """``(H, W, 3)`` BGR or ``(H, W)`` mono uint8: dim seabed crossed by bright moving bands."""
     rng = np.random.default_rng(index)
-    base = rng.integers(40, 80, size=(HEIGHT, WIDTH, 3), dtype=np.uint8)
-    column = 8 + 9 * index
+    base = rng.integers(40, 80, size=(height, width, 3), dtype=np.uint8)
+    column = (8 + 9 * index) % max(1, width - 6)
     base[:, column:column + 6] = 250
-    base[10 + index:14 + index, :] = 240
+    row = (10 + index) % max(1, height - 4)
+    base[row:row + 4, :] = 240
     return base if channels == 3 else cv2.cvtColor(base, cv2.COLOR_BGR2GRAY)
 
 
-def _messages(typestore: Any, *, bad_frame: bool) -> list[tuple[str, str, int, int, Any]]:
+def _messages(typestore: Any, *, bad_frame: bool, frames: int, width: int,
+              height: int) -> list[tuple[str, str, int, int, Any]]:
     """``(topic, msgtype, log_time_ns, stamp_ns, message)`` in recording order."""
     out: list[tuple[str, str, int, int, Any]] = []
     u8 = np.uint8
-    for i in range(FRAMES_PER_CAMERA):
+    for i in range(frames):
         stamp = 1_700_000_000 * 10**9 + i * 100_000_000
         log = stamp + LOG_DELAY_NS
-        bgr = caustic_scene(i, 3)
-        left = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "left"), height=HEIGHT,
-                     width=WIDTH, encoding="bgr8", is_bigendian=0, step=WIDTH * 3, data=bgr.reshape(-1))
+        bgr = caustic_scene(i, 3, width, height)
+        left = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "left"), height=height,
+                     width=width, encoding="bgr8", is_bigendian=0, step=width * 3, data=bgr.reshape(-1))
         out.append(("/stereo/left/image_raw", "sensor_msgs/msg/Image", log, stamp, left))
         # Rows padded to step = width + 4, as some camera drivers deliver them.
-        mono = caustic_scene(i + 1, 1)
-        padded = np.full((HEIGHT, WIDTH + 4), 7, u8)
-        padded[:, :WIDTH] = mono
-        right = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "right"), height=HEIGHT,
-                      width=WIDTH, encoding="mono8", is_bigendian=0, step=WIDTH + 4, data=padded.reshape(-1))
+        mono = caustic_scene(i + 1, 1, width, height)
+        padded = np.full((height, width + 4), 7, u8)
+        padded[:, :width] = mono
+        right = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "right"), height=height,
+                      width=width, encoding="mono8", is_bigendian=0, step=width + 4, data=padded.reshape(-1))
         out.append(("/stereo/right/image_raw", "sensor_msgs/msg/Image", log + 1000, stamp, right))
-        ok, jpeg = cv2.imencode(".jpg", caustic_scene(i + 2, 3), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        ok, jpeg = cv2.imencode(".jpg", caustic_scene(i + 2, 3, width, height), [cv2.IMWRITE_JPEG_QUALITY, 90])
         assert ok
         down = _make(typestore, "sensor_msgs/msg/CompressedImage", header=_header(typestore, stamp + 5, "down"),
                      format="bgr8; jpeg compressed bgr8", data=np.frombuffer(jpeg.tobytes(), u8))
         out.append(("/down/image_raw/compressed", "sensor_msgs/msg/CompressedImage", log + 2000, stamp + 5, down))
-        info = _make(typestore, "sensor_msgs/msg/CameraInfo", header=_header(typestore, stamp, "left"), height=HEIGHT,
-                     width=WIDTH, distortion_model="plumb_bob", d=np.zeros(5), k=np.eye(3).reshape(-1),
+        info = _make(typestore, "sensor_msgs/msg/CameraInfo", header=_header(typestore, stamp, "left"), height=height,
+                     width=width, distortion_model="plumb_bob", d=np.zeros(5), k=np.eye(3).reshape(-1),
                      r=np.eye(3).reshape(-1), p=np.eye(3, 4).reshape(-1), binning_x=0, binning_y=0,
                      roi=_make(typestore, "sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=0,
                                width=0, do_rectify=False))
@@ -117,25 +119,29 @@ def _messages(typestore: Any, *, bad_frame: bool) -> list[tuple[str, str, int, i
         note = _make(typestore, "std_msgs/msg/String", data=f"depth {1.5 + i / 10:.2f} m")
         out.append(("/notes", "std_msgs/msg/String", log + 4000, log + 4000, note))
     if bad_frame:
-        stamp = 1_700_000_000 * 10**9 + FRAMES_PER_CAMERA * 100_000_000
-        broken = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "left"), height=HEIGHT,
-                       width=WIDTH, encoding="bgr8", is_bigendian=0, step=WIDTH * 3,
+        stamp = 1_700_000_000 * 10**9 + frames * 100_000_000
+        broken = _make(typestore, "sensor_msgs/msg/Image", header=_header(typestore, stamp, "left"), height=height,
+                       width=width, encoding="bgr8", is_bigendian=0, step=width * 3,
                        data=np.zeros(100, u8))  # far fewer bytes than height * step
         out.append(("/stereo/left/image_raw", "sensor_msgs/msg/Image", stamp + LOG_DELAY_NS, stamp, broken))
     return out
 
 
-def write_bag(path: Path, kind: str, *, bad_frame: bool = False) -> RecordedBag:
-    """Write the standard test recording at ``path`` in layout ``kind`` (see :data:`BAG_KINDS`)."""
+def write_bag(path: Path, kind: str, *, bad_frame: bool = False, frames: int = FRAMES_PER_CAMERA,
+              width: int = WIDTH, height: int = HEIGHT, qos: tuple[Any, ...] = ()) -> RecordedBag:
+    """Write the standard test recording at ``path`` in layout ``kind`` (see :data:`BAG_KINDS`).
+
+    ``qos`` is recorded as the offered QoS of every rosbag2 connection.
+    """
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin
     from rosbags.rosbag2 import Writer as Writer2
 
     typestore = NOETIC if kind == "rosbag1" else JAZZY
-    messages = _messages(typestore, bad_frame=bad_frame)
+    shape = {"bad_frame": bad_frame, "frames": frames, "width": width, "height": height}
+    messages = _messages(typestore, **shape)
     expected = [RecordedMessage(topic, msgtype, log, stamp, bytes(JAZZY.serialize_cdr(msg, msgtype)))
-                for (topic, msgtype, log, stamp, msg), (_, _, _, _, msg)
-                in zip(messages, _messages(JAZZY, bad_frame=bad_frame))]
+                for (topic, msgtype, log, stamp, _), (_, _, _, _, msg) in zip(messages, _messages(JAZZY, **shape))]
     if kind == "rosbag1":
         with Writer1(path) as writer:
             conns: dict[str, Any] = {}
@@ -150,7 +156,7 @@ def write_bag(path: Path, kind: str, *, bad_frame: bool = False) -> RecordedBag:
         conns = {}
         for topic, msgtype, log, _, msg in messages:
             if topic not in conns:
-                conns[topic] = writer.add_connection(topic, msgtype, typestore=JAZZY)
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=JAZZY, offered_qos_profiles=list(qos))
             writer.write(conns[topic], log, JAZZY.serialize_cdr(msg, msgtype))
     if kind.startswith("bare"):
         storage = next(bag_dir.glob("*.mcap" if plugin == StoragePlugin.MCAP else "*.db3"))
@@ -168,10 +174,17 @@ def bag_path(tmp_path: Path, kind: str) -> Path:
 
 
 @pytest.fixture
-def recorded_bag(tmp_path: Path) -> Callable[..., RecordedBag]:
-    """Factory: ``recorded_bag(kind, bad_frame=False)`` writes a bag into ``tmp_path``."""
+def digest_of() -> Callable[[Path], str]:
+    """:func:`tree_digest`, to prove an input was left untouched."""
+    return tree_digest
 
-    def factory(kind: str, *, bad_frame: bool = False) -> RecordedBag:
-        return write_bag(bag_path(tmp_path, kind), kind, bad_frame=bad_frame)
+
+@pytest.fixture
+def recorded_bag(tmp_path: Path) -> Callable[..., RecordedBag]:
+    """Factory: ``recorded_bag(kind, path=None, **options)`` writes a bag (see :func:`write_bag`),
+    by default into ``tmp_path``; ``kind`` is one of :data:`BAG_KINDS`."""
+
+    def factory(kind: str, *, path: Path | None = None, **options: Any) -> RecordedBag:
+        return write_bag(path or bag_path(tmp_path, kind), kind, **options)
 
     return factory

@@ -210,10 +210,8 @@ def _open_source(path: Path, bag_format: BagFormat, stack: contextlib.ExitStack)
         mcap_files = _mcap_files(path, bag_format)
         if not mcap_files:
             raise
-        try:
-            return _McapStreamSource(path, mcap_files, str(exc), _announced_count(path, bag_format))
-        except BagError:
-            raise exc from None
+        reason = str(exc).removeprefix(f"cannot read bag {path}: ")
+        return _McapStreamSource(path, mcap_files, reason, _announced_count(path, bag_format))
 
 
 def _mcap_files(path: Path, bag_format: BagFormat) -> list[Path]:
@@ -374,7 +372,7 @@ class _McapStreamSource:
         for file in files:
             self._scan_definitions(file, schemas, channels)
         if not channels:
-            msg = f"no readable channel in {path}"
+            msg = f"cannot read bag {path}: truncated or corrupt MCAP without one complete chunk ({open_error})"
             raise BagError(msg)
         self._typestore = self._typestore_from_schemas(schemas.values())
         self._by_channel = {cid: self._describe(channel, schemas.get(channel.schema_id))
@@ -437,14 +435,14 @@ class _McapStreamSource:
         self._finished = True
 
     def _file_messages(self, file: Path) -> Iterator[BagMessage]:
-        from mcap.records import Chunk, DataEnd, Footer, Message
+        from mcap.records import Chunk, DataEnd, Footer, Message, Statistics
         from mcap.stream_reader import StreamReader, breakup_chunk
 
         size = file.stat().st_size
         with file.open("rb") as stream:
             reader = StreamReader(stream, emit_chunks=True, record_size_limit=1 << 32)
             good_end = 0
-            saw_data_end = False
+            in_summary = False
             try:
                 for record in reader.records:
                     if isinstance(record, Chunk):
@@ -460,14 +458,20 @@ class _McapStreamSource:
                     elif isinstance(record, Message):
                         yield from self._emit(record)
                     elif isinstance(record, DataEnd):
-                        saw_data_end = True
+                        in_summary = True
+                    elif isinstance(record, Statistics) and len(self._files) == 1 and self._announced is None:
+                        # The file's own count survives when only its tail is cut off.
+                        self._announced = record.message_count
                     good_end = stream.tell()
                     if isinstance(record, Footer):
                         return
             except Exception as exc:  # mcap's EndOfFile, InvalidMagic, struct.error at the cut
-                where = "in its summary" if saw_data_end else "inside its data"
-                self._note(f"{file.name} is truncated or corrupt {where} ({_one_line(exc) or 'end of file'})",
-                           size - good_end)
+                detail = _one_line(exc)
+                if in_summary:
+                    reason = f"{file.name} is cut inside its summary section (no footer); its data section is complete"
+                else:
+                    reason = f"{file.name} is truncated or corrupt inside its data section ({detail})"
+                self._note(reason, size - good_end)
                 return
             self._note(f"{file.name} has no footer", size - good_end)
 
