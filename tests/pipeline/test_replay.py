@@ -1,0 +1,265 @@
+"""``caustic-ros replay``: every input message copied unchanged, one mask per frame with
+its source's stamp, log time and size, damaged inputs processed as far as they can be."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from onnx import TensorProto, helper
+from rosbags.highlevel import AnyReader
+
+from caustic_ros.errors import BagError, ConfigError
+from caustic_ros.io.bag_reader import open_bag
+from caustic_ros.io.image_codec import decode_any
+from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
+from caustic_ros.pipeline.replay import ReplayConfig, find_camera_streams, replay_bag
+
+BAG_KINDS = ("rosbag2_mcap", "rosbag2_sqlite3", "bare_mcap", "bare_db3", "rosbag1")
+REPO_ROOT = Path(__file__).resolve().parents[2]
+THRESHOLD = ReplayConfig(mask=MaskConfig(segmenter="threshold"))
+SOURCES = {"/stereo/left": "/stereo/left/image_raw", "/stereo/right": "/stereo/right/image_raw",
+           "/down": "/down/image_raw/compressed"}
+
+
+def read_output(path: Path) -> list[tuple[str, str, int, bytes]]:
+    with AnyReader([path]) as reader:
+        return [(c.topic, c.msgtype, t, bytes(d)) for c, t, d in reader.messages()]
+
+
+def decoded_output(path: Path, topic: str) -> list[tuple[int, object]]:
+    with AnyReader([path]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:  # AnyReader reads every connection when given none
+            return []
+        return [(t, reader.deserialize(d, c.msgtype)) for c, t, d in reader.messages(connections=conns)]
+
+
+def write_sigmoid_conv_model(path: Path) -> Path:
+    """A real ONNX segmenter: Sigmoid of a 1x1 Conv, (N, 3, H, W) -> (N, 1, H, W) float32."""
+    weight = helper.make_tensor("w", TensorProto.FLOAT, [1, 3, 1, 1], [4.0, 4.0, 4.0])
+    bias = helper.make_tensor("b", TensorProto.FLOAT, [1], [-6.0])
+    graph = helper.make_graph(
+        [helper.make_node("Conv", ["image", "w", "b"], ["logit"]), helper.make_node("Sigmoid", ["logit"], ["prob"])],
+        "sigmoid_conv", [helper.make_tensor_value_info("image", TensorProto.FLOAT, ["n", 3, "h", "w"])],
+        [helper.make_tensor_value_info("prob", TensorProto.FLOAT, ["n", 1, "h", "w"])], initializer=[weight, bias])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    onnx.save(model, str(path))
+    return path
+
+
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
+    """Run ``caustic-ros`` in a separate process as a user would."""
+    script = Path(sys.executable).with_name("caustic-ros")
+    command = [str(script)] if script.exists() else [
+        sys.executable, "-c", "import sys; from caustic_ros.cli import main; sys.exit(main())"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO_ROOT), os.environ.get("PYTHONPATH")])))
+    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=300, env=env, check=False)
+
+
+@pytest.mark.parametrize("kind", BAG_KINDS)
+def test_every_input_message_is_copied_with_its_bytes_type_and_log_time(recorded_bag, tmp_path, kind, digest_of):
+    recording = recorded_bag(kind)
+    before = digest_of(recording.path)
+    summary = replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
+    output = read_output(tmp_path / "out")
+    copied = [entry for entry in output if not entry[0].endswith(("/caustic_mask", "/caustic_probability"))]
+    assert copied == [(m.topic, m.msgtype, m.log_time_ns, m.data) for m in recording.messages]
+    assert summary.messages_in == len(recording.messages)
+    assert summary.byte_identical_passthrough is (kind != "rosbag1")
+    assert digest_of(recording.path) == before  # the input was never written
+
+
+@pytest.mark.parametrize("kind", BAG_KINDS)
+def test_each_frame_gets_one_mask_with_its_source_stamp_log_time_and_size(recorded_bag, tmp_path, kind):
+    recording = recorded_bag(kind)
+    replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
+    for camera, source in SOURCES.items():
+        frames = recording.frames(source)
+        masks = decoded_output(tmp_path / "out", f"{camera}/caustic_mask")
+        assert len(masks) == len(frames)
+        for frame, (log_time, mask) in zip(frames, masks):
+            stamp = mask.header.stamp.sec * 10**9 + mask.header.stamp.nanosec
+            assert (log_time, stamp) == (frame.log_time_ns, frame.stamp_ns)
+            assert (mask.height, mask.width, mask.encoding, mask.step) == (48, 64, "mono8", 64)
+            assert set(np.unique(mask.data)) <= {0, 255}
+
+
+def test_masks_are_what_the_live_mask_stage_computes_for_each_decoded_frame(recorded_bag, tmp_path):
+    recording = recorded_bag("rosbag2_mcap")
+    replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
+    processor = MaskProcessor(MaskConfig(segmenter="threshold"))
+    with open_bag(recording.path) as bag:
+        for camera, source in SOURCES.items():
+            frames = [m for m in bag.messages() if m.connection.topic == source]
+            masks = decoded_output(tmp_path / "out", f"{camera}/caustic_mask")
+            for frame, (_, mask) in zip(frames, masks, strict=True):
+                image = decode_any(bag.deserialize(frame.data, frame.connection.msgtype), frame.connection.msgtype)
+                expected = processor.process(image).mask
+                assert np.array_equal(np.asarray(mask.data).reshape(48, 64), expected)
+                assert 0 < np.count_nonzero(expected) < expected.size  # the bands are found, the seabed is not
+
+
+def test_the_output_decodes_with_the_mcap_reader_too(recorded_bag, tmp_path):
+    recording = recorded_bag("rosbag1")
+    replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
+    with (tmp_path / "out" / "out.mcap").open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        topics = [channel.topic for _, channel, _, _ in reader.iter_decoded_messages()]
+    assert len(topics) == len(recording.messages) + 3 * 4
+    assert topics.count("/stereo/right/caustic_mask") == 4
+
+
+def test_the_summary_is_stored_in_the_output_and_counts_everything(recorded_bag, tmp_path):
+    recording = recorded_bag("bare_mcap")
+    summary = replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
+    stored = json.loads((tmp_path / "out" / "replay_summary.json").read_text())
+    assert stored["messages_in"] == len(recording.messages) == summary.messages_in
+    assert stored["messages_out"] == len(recording.messages) + 12
+    assert {cam: report["frames"] for cam, report in stored["cameras"].items()} == {cam: 4 for cam in SOURCES}
+    assert stored["input_damaged"] is False and stored["rejected"] == 0
+    assert 0.0 < stored["mask_coverage_mean"] < 1.0
+    assert stored["frames_per_second"] > 0 and stored["model_name"] == "threshold"
+
+
+def test_a_bad_image_is_skipped_counted_and_still_copied(recorded_bag, tmp_path):
+    recording = recorded_bag("rosbag2_mcap", bad_frame=True)
+    warnings = []
+
+    class Collect:
+        def update(self, *args): ...
+        def warn(self, text): warnings.append(text)
+        def close(self): ...
+
+    summary = replay_bag(recording.path, tmp_path / "out", config=THRESHOLD, progress=Collect())
+    left = next(report for report in summary.cameras if report.camera == "/stereo/left")
+    assert (left.frames, left.rejected, summary.rejected) == (4, 1, 1)
+    assert len(warnings) == 1 and "/stereo/left/image_raw" in warnings[0]
+    assert len([e for e in read_output(tmp_path / "out") if e[0] == "/stereo/left/image_raw"]) == 5
+
+
+def test_an_onnx_model_with_probability_output_and_clean_white_polarity(recorded_bag, tmp_path):
+    model = write_sigmoid_conv_model(tmp_path / "tiny.onnx")
+    recording = recorded_bag("rosbag2_sqlite3")
+    config = ReplayConfig(mask=MaskConfig(segmenter="onnx", model_path=str(model), publish_probability=True,
+                                          invert_mask=True), cameras=("/stereo/left",))
+    summary = replay_bag(recording.path, tmp_path / "out", config=config)
+    probabilities = decoded_output(tmp_path / "out", "/stereo/left/caustic_probability")
+    masks = decoded_output(tmp_path / "out", "/stereo/left/caustic_mask")
+    assert len(probabilities) == len(masks) == 4
+    assert decoded_output(tmp_path / "out", "/stereo/right/caustic_mask") == []
+    # clean_white: 255 = clean, so a confident caustic pixel (probability 255) is 0 in the mask.
+    probability = np.asarray(probabilities[0][1].data)
+    mask = np.asarray(masks[0][1].data)
+    assert np.all(mask[probability > 200] == 0) and np.all(mask[probability < 50] == 255)
+    assert summary.model_sha256 == hashlib.sha256(model.read_bytes()).hexdigest()
+    assert summary.model_name == "onnx:tiny.onnx"
+
+
+def test_an_explicit_camera_missing_from_the_bag_is_a_config_error(recorded_bag):
+    with open_bag(recorded_bag("bare_mcap").path) as bag, pytest.raises(ConfigError, match="/stereo/middle"):
+        find_camera_streams(bag.connections, ["/stereo/middle"])
+
+
+def test_raw_images_are_preferred_over_their_compressed_twin(recorded_bag):
+    with open_bag(recorded_bag("bare_mcap").path) as bag:
+        streams = find_camera_streams(bag.connections)
+    assert {s.camera: s.image_topic for s in streams} == SOURCES
+
+
+def test_replaying_a_replayed_bag_is_refused_instead_of_mixing_masks(recorded_bag, tmp_path):
+    recording = recorded_bag("bare_mcap")
+    replay_bag(recording.path, tmp_path / "once", config=THRESHOLD)
+    with pytest.raises(BagError, match="already has /down/caustic_mask"):
+        replay_bag(tmp_path / "once", tmp_path / "twice", config=THRESHOLD)
+    assert not (tmp_path / "twice").exists()
+
+
+def test_a_truncated_mcap_is_processed_as_far_as_it_goes_and_the_loss_reported(recorded_bag, tmp_path):
+    recording = recorded_bag("rosbag2_mcap", path=tmp_path / "long", frames=12, width=320, height=240)
+    storage = next(recording.path.glob("*.mcap"))
+    storage.write_bytes(storage.read_bytes()[: storage.stat().st_size // 2])
+    summary = replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
+    stored = json.loads((tmp_path / "out" / "replay_summary.json").read_text())
+    assert stored["input_damaged"] is True and summary.damage is not None
+    assert stored["damage"]["lost_messages"] == len(recording.messages) - summary.messages_in > 0
+    assert 0 < summary.frames < 36
+    assert any("input is damaged" in warning for warning in summary.warnings)
+
+
+def test_cli_replays_with_a_params_file_and_prints_one_summary_line(recorded_bag, tmp_path):
+    recording = recorded_bag("rosbag1")
+    params = tmp_path / "mask.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    segmenter: threshold\n"
+                      "caustic_mask_node:\n  ros__parameters:\n    margin_px: 1\n    cameras: [/down]\n")
+    result = cli("replay", str(recording.path), "--output", str(tmp_path / "out"), "--params", str(params))
+    assert result.returncode == 0, result.stderr
+    assert "4 masks (/down 4)" in result.stdout
+    stored = json.loads((tmp_path / "out" / "replay_summary.json").read_text())
+    assert stored["mask_config"]["margin_px"] == 1 and list(stored["cameras"]) == ["/down"]
+
+
+def _damage(tmp_path: Path, recorded_bag, case: str) -> Path:
+    if case == "empty directory":
+        (tmp_path / "empty").mkdir()
+        return tmp_path / "empty"
+    if case == "garbage file":
+        (tmp_path / "garbage.mcap").write_bytes(os.urandom(3000))
+        return tmp_path / "garbage.mcap"
+    if case == "missing path":
+        return tmp_path / "nowhere"
+    if case == "db3 missing tables":
+        import sqlite3
+
+        path = recorded_bag("bare_db3").path
+        with sqlite3.connect(path) as connection:
+            connection.execute("DROP TABLE topics")
+        return path
+    path = recorded_bag("bare_mcap").path
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])  # "mcap cut in half": the small bag's only chunk is gone
+    return path
+
+
+@pytest.mark.parametrize("case", ["mcap cut in half", "db3 missing tables", "garbage file", "empty directory",
+                                  "missing path"])
+def test_cli_reports_unreadable_inputs_in_one_line_and_writes_nothing(recorded_bag, tmp_path, case):
+    path = _damage(tmp_path, recorded_bag, case)
+    result = cli("replay", str(path), "--output", str(tmp_path / "out"), "--segmenter", "threshold")
+    assert result.returncode != 0
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert result.stderr.startswith("caustic-ros replay: error:") and "Traceback" not in result.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_processes_an_mcap_without_footer_and_says_it_is_damaged(recorded_bag, tmp_path):
+    path = recorded_bag("bare_mcap").path
+    path.write_bytes(path.read_bytes()[:-37])
+    result = cli("replay", str(path), "--output", str(tmp_path / "out"), "--segmenter", "threshold")
+    assert result.returncode == 0, result.stderr
+    assert "warning: input is damaged" in result.stderr and "INPUT DAMAGED" in result.stdout
+    assert json.loads((tmp_path / "out" / "replay_summary.json").read_text())["input_damaged"] is True
+
+
+@pytest.mark.parametrize("problem, text", [("exists", "exists already"), ("params", "threshold must be a number")])
+def test_cli_refuses_an_existing_output_and_a_bad_params_file(recorded_bag, tmp_path, problem, text, digest_of):
+    recording = recorded_bag("bare_mcap")
+    (tmp_path / "out").mkdir()
+    params = tmp_path / "bad.yaml"
+    params.write_text("caustic_mask_node:\n  ros__parameters:\n    threshold: high\n")
+    args = ["--params", str(params)] if problem == "params" else ["--segmenter", "threshold"]
+    output = tmp_path / "out" if problem == "exists" else tmp_path / "fresh"
+    result = cli("replay", str(recording.path), "--output", str(output), *args)
+    assert result.returncode != 0 and text in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+    assert list((tmp_path / "out").iterdir()) == [] and not (tmp_path / "fresh").exists()
