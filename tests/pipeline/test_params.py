@@ -1,0 +1,90 @@
+"""ROS 2 parameter files of caustic_mask_node read into the mask stage's configuration."""
+
+from __future__ import annotations
+
+import pytest
+
+from caustic_ros.errors import ConfigError
+from caustic_ros.pipeline.mask_processor import MaskConfig
+from caustic_ros.pipeline.params import load_mask_params, mask_params_from_dict
+
+
+def write(tmp_path, text):
+    path = tmp_path / "params.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_the_node_section_sets_every_mask_parameter_and_the_cameras(tmp_path):
+    path = write(tmp_path, """
+caustic_mask_node:
+  ros__parameters:
+    segmenter: threshold
+    model_path: /models/caustic.onnx
+    threshold: 0.4
+    margin_px: 3
+    publish_probability: true
+    mask_polarity: clean_white
+    cameras: [stereo/left, /stereo/right/]
+""")
+    params = load_mask_params(path)
+    assert params.mask == MaskConfig(segmenter="threshold", model_path="/models/caustic.onnx", threshold=0.4,
+                                     margin_px=3, publish_probability=True, invert_mask=True)
+    assert params.cameras == ("/stereo/left", "/stereo/right")
+
+
+def test_the_node_section_overrides_the_wildcard_section(tmp_path):
+    path = write(tmp_path, """
+/**:
+  ros__parameters:
+    threshold: 0.3
+    margin_px: 5
+/rov/caustic_mask_node:
+  ros__parameters:
+    threshold: 0.6
+""")
+    params = load_mask_params(path)
+    assert (params.mask.threshold, params.mask.margin_px) == (0.6, 5)
+
+
+def test_grouped_mask_parameters_are_read_as_dotted_names(tmp_path):
+    path = write(tmp_path, "caustic_mask_node:\n  ros__parameters:\n    mask: {threshold: 0.7, sliding_window: true}\n")
+    params = load_mask_params(path)
+    assert params.mask.threshold == 0.7 and params.mask.sliding_window is True
+
+
+def test_other_parameters_are_listed_as_ignored_and_other_nodes_skipped(tmp_path):
+    path = write(tmp_path, """
+caustic_mask_node:
+  ros__parameters: {threshold: 0.5, qos_depth: 10}
+caustic_feature_node:
+  ros__parameters: {threshold: 0.9}
+""")
+    params = load_mask_params(path)
+    assert params.ignored == ("qos_depth",) and params.mask.threshold == 0.5
+
+
+@pytest.mark.parametrize("text, message", [
+    ("caustic_mask_node:\n  ros__parameters:\n    threshold: 1.5\n", "threshold must be in"),
+    ("caustic_mask_node:\n  ros__parameters:\n    mask_polarity: black\n", "mask_polarity"),
+    ("caustic_mask_node:\n  ros__parameters:\n    margin_px: 2.5\n", "margin_px must be an integer"),
+    ("caustic_mask_node:\n  ros__parameters:\n    cameras: /stereo/left\n", "cameras must be a list"),
+    ("caustic_mask_node:\n  threshold: 0.5\n", "has no ros__parameters"),
+    ("other_node:\n  ros__parameters: {}\n", "no section for caustic_mask_node"),
+    ("caustic_mask_node: [unclosed\n", "not valid YAML"),
+    ("- just a list\n", "expected a mapping"),
+])
+def test_a_bad_file_is_one_config_error_line_naming_the_file(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message) as caught:
+        load_mask_params(write(tmp_path, text))
+    assert "\n" not in str(caught.value) and "params.yaml" in str(caught.value)
+
+
+def test_a_missing_file_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read parameter file"):
+        load_mask_params(tmp_path / "missing.yaml")
+
+
+def test_flat_parameters_as_a_node_holds_them_build_the_same_config():
+    params = mask_params_from_dict({"mask.threshold": 0.45, "segmenter": "threshold", "mask_polarity": "caustic_white"})
+    assert params.mask == MaskConfig(segmenter="threshold", threshold=0.45, invert_mask=False)
