@@ -26,6 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--margin", type=int, help="dilate masks by this many pixels; overrides the params file")
     parser.add_argument("--threads", type=int, help="onnxruntime threads; overrides the params file")
     parser.add_argument("--probability", action="store_true", help="also write <cam>/caustic_probability")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="background threads decoding and masking frames while the bag is written (0: none)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     parser.add_argument("--no-compression", action="store_true", help="store uncompressed MCAP chunks")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, only warnings and the summary line")
@@ -33,6 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from caustic_ros.errors import ConfigError
     from caustic_ros.pipeline.mask_processor import MaskConfig
     from caustic_ros.pipeline.params import load_mask_params
     from caustic_ros.pipeline.replay import ReplayConfig, TerminalProgress, replay_bag
@@ -50,10 +53,12 @@ def run(args: argparse.Namespace) -> int:
     mask = dataclasses.replace(mask, **{key: value for key, value in overrides.items() if value is not None})
     if args.cameras:
         cameras = tuple(args.cameras)
-    config = ReplayConfig(mask=mask, cameras=cameras, overwrite=args.overwrite, compress=not args.no_compression)
-    progress = TerminalProgress(sys.stderr)
-    if args.quiet:
-        progress.is_tty = False
+    if not 0 <= args.workers <= 16:
+        msg = f"--workers must be in 0..16, got {args.workers}"
+        raise ConfigError(msg)
+    config = ReplayConfig(mask=mask, cameras=cameras, overwrite=args.overwrite, compress=not args.no_compression,
+                          workers=args.workers)
+    progress = TerminalProgress(sys.stderr, quiet=args.quiet)
     summary = replay_bag(args.input, args.output, config=config, progress=progress)
     print(summary.one_line())
     print(f"summary: {summary.summary_path}")

@@ -13,19 +13,21 @@ before the bag is moved into place, so a bag with a summary is a complete bag.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import hashlib
 import json
 import sys
 import time
 from collections.abc import Iterable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
 import numpy as np
 
 from caustic_ros.errors import BagError, ConfigError, ImageEncodingError
-from caustic_ros.io.bag_reader import BagConnection, BagDamage, open_bag
+from caustic_ros.io.bag_reader import Bag, BagConnection, BagDamage, open_bag
 from caustic_ros.io.bag_writer import BagWriter, reliable_output_qos
 from caustic_ros.io.image_codec import decode_any, encode_image
 from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor, MaskResult
@@ -50,12 +52,15 @@ class ReplayConfig:
             ``<cam>/image_raw`` and ``<cam>/image_raw/compressed`` topics.
         overwrite: replace an existing output bag (only once the new one is complete).
         compress: zstd-compress the output's MCAP chunks.
+        workers: background threads that decode and segment frames while the main
+            thread copies and writes; 0 does everything in the calling thread.
     """
 
     mask: MaskConfig = dataclasses.field(default_factory=MaskConfig)
     cameras: tuple[str, ...] = ()
     overwrite: bool = False
     compress: bool = True
+    workers: int = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,30 +140,33 @@ class ReplayProgress(Protocol):
 
     def warn(self, text: str) -> None: ...
 
-    def close(self) -> None: ...
+    def close(self, *, completed: bool) -> None: ...
 
 
 class TerminalProgress:
     """A one-line ``\\r`` progress bar with frames per second on a terminal stream.
 
-    On a stream that is not a TTY it stays quiet until :meth:`close`, which prints the
-    final state once; warnings are always printed on their own lines.
+    On a stream that is not a TTY it draws nothing while running and prints the final
+    state once when the replay completes; ``quiet`` suppresses the bar entirely.
+    Warnings are always printed, each on its own line.
     """
 
-    def __init__(self, stream: TextIO | None = None, *, interval: float = 0.25, width: int = 28) -> None:
+    def __init__(self, stream: TextIO | None = None, *, quiet: bool = False, interval: float = 0.25,
+                 width: int = 28) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.is_tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.quiet = quiet
         self.interval = interval
         self.width = width
         self._last_draw = -1.0
-        self._line = ""
+        self._state: tuple[int, int | None, int, float] | None = None
         self._drawn = False
 
     def update(self, messages_done: int, messages_total: int | None, frames: int, elapsed: float) -> None:
-        self._line = self._format(messages_done, messages_total, frames, elapsed)
-        if self.is_tty and elapsed - self._last_draw >= self.interval:
+        self._state = (messages_done, messages_total, frames, elapsed)
+        if self.is_tty and not self.quiet and elapsed - self._last_draw >= self.interval:
             self._last_draw = elapsed
-            self.stream.write("\r" + self._line + "\x1b[K")
+            self.stream.write("\r" + self._format(*self._state) + "\x1b[K")
             self.stream.flush()
             self._drawn = True
 
@@ -170,10 +178,13 @@ class TerminalProgress:
         self._last_draw = -1.0
         self.stream.flush()
 
-    def close(self) -> None:
-        if self._line:
-            self.stream.write(("\r" if self._drawn else "") + self._line + ("\x1b[K" if self.is_tty else "") + "\n")
-            self.stream.flush()
+    def close(self, *, completed: bool = True) -> None:
+        if completed and self._state is not None and not self.quiet:
+            prefix, suffix = ("\r", "\x1b[K") if self._drawn else ("", "")
+            self.stream.write(prefix + self._format(*self._state) + suffix + "\n")
+        elif self._drawn:
+            self.stream.write("\n")  # keep the error that follows on a line of its own
+        self.stream.flush()
         self._drawn = False
 
     def _format(self, done: int, total: int | None, frames: int, elapsed: float) -> str:
@@ -252,37 +263,55 @@ def replay_bag(input_path: str | Path, output_path: str | Path, *, config: Repla
         if progress is not None:
             progress.warn(text)
 
-    with open_bag(input_path) as bag:
-        streams = find_camera_streams(bag.connections, config.cameras)
-        processor = processor or MaskProcessor(config.mask)
-        _refuse_output_topics_in_input(bag.connections, streams, processor.config.publish_probability)
-        with BagWriter(output_path, overwrite=config.overwrite, source=input_path,
-                       compress=config.compress) as writer:
-            copied = {id(conn): writer.add_connection(conn.topic, conn.msgtype, msgdef=conn.msgdef, rihs01=conn.rihs01,
-                                                      serialization_format=conn.serialization_format,
-                                                      offered_qos=conn.offered_qos)
-                      for conn in bag.connections}
-            stage = _MaskStage(streams, bag.connections, processor, writer, warn)
-            messages_in = 0
-            total = bag.message_count
-            for message in bag.messages():
-                writer.write_raw(copied[id(message.connection)], message.log_time_ns, message.data)
-                messages_in += 1
-                stage.handle(message.connection, message.log_time_ns, message.data, bag.deserialize)
-                if progress is not None:
-                    progress.update(messages_in, total, stage.frames_total, time.perf_counter() - start)
-            damage = bag.damage
-            if damage is not None:
-                lost = "an unknown number of" if damage.lost_messages is None else str(damage.lost_messages)
-                warn(f"input is damaged: {damage.reason}; {damage.unreadable_bytes} bytes unreadable, "
-                     f"{lost} messages lost; the readable part was processed")
-            wall = time.perf_counter() - start
-            summary = _summarise(input_path, output_path, bag.format.value, bag.byte_identical, messages_in,
-                                 writer.message_count, stage, damage, wall, processor, warnings)
-            writer.add_file(SUMMARY_FILE_NAME, summary.to_json().encode("utf-8"))
+    try:
+        with open_bag(input_path) as bag:
+            streams = find_camera_streams(bag.connections, config.cameras)
+            processor = processor or MaskProcessor(config.mask)
+            _refuse_output_topics_in_input(bag.connections, streams, processor.config.publish_probability)
+            with BagWriter(output_path, overwrite=config.overwrite, source=input_path,
+                           compress=config.compress) as writer:
+                stage = _MaskStage(streams, bag.connections, processor, writer, warn, config.workers)
+                messages_in = _copy_and_mask(bag, writer, stage, progress, start)
+                damage = bag.damage
+                if damage is not None:
+                    lost = "an unknown number of" if damage.lost_messages is None else str(damage.lost_messages)
+                    warn(f"input is damaged: {damage.reason}; {damage.unreadable_bytes} bytes unreadable, "
+                         f"{lost} messages lost; the readable part was processed")
+                summary = _summarise(input_path, output_path, bag.format.value, bag.byte_identical, messages_in,
+                                     writer.message_count, stage, damage, time.perf_counter() - start, processor,
+                                     warnings)
+                writer.add_file(SUMMARY_FILE_NAME, summary.to_json().encode("utf-8"))
+    except BaseException:
+        if progress is not None:
+            progress.close(completed=False)
+        raise
     if progress is not None:
-        progress.close()
+        progress.close(completed=True)
     return summary
+
+
+def _copy_and_mask(bag: Bag, writer: BagWriter, stage: _MaskStage, progress: ReplayProgress | None,
+                   start: float) -> int:
+    """Copy every message unchanged and hand camera frames to the mask stage; returns the count."""
+    copied = {id(conn): writer.add_connection(conn.topic, conn.msgtype, msgdef=conn.msgdef, rihs01=conn.rihs01,
+                                              serialization_format=conn.serialization_format,
+                                              offered_qos=conn.offered_qos)
+              for conn in bag.connections}
+    messages_in = 0
+    total = bag.message_count
+    try:
+        for message in bag.messages():
+            writer.write_raw(copied[id(message.connection)], message.log_time_ns, message.data)
+            messages_in += 1
+            stage.handle(message.connection, message.log_time_ns, message.data, bag.deserialize)
+            if progress is not None:
+                progress.update(messages_in, total, stage.frames_total, time.perf_counter() - start)
+        stage.flush()
+    finally:
+        stage.close()
+    if progress is not None:
+        progress.update(messages_in, total, stage.frames_total, time.perf_counter() - start)
+    return messages_in
 
 
 def _refuse_output_topics_in_input(connections: Sequence[BagConnection], streams: Sequence[CameraStream],
@@ -297,11 +326,31 @@ def _refuse_output_topics_in_input(connections: Sequence[BagConnection], streams
             raise BagError(msg)
 
 
+@dataclasses.dataclass(frozen=True)
+class _FrameOutcome:
+    """A frame's mask (or why it was rejected), computed off the writing thread."""
+
+    stream: CameraStream
+    log_time_ns: int
+    header: Any
+    result: MaskResult | None
+    error: str
+
+
 class _MaskStage:
-    """Decodes camera frames, runs the processor and writes the mask messages."""
+    """Decodes camera frames, runs the processor and writes the mask messages.
+
+    With ``workers`` > 0 decoding and segmentation run in a background thread while
+    the calling thread copies messages and compresses chunks (OpenCV, numpy,
+    onnxruntime and zstd release the GIL); masks are still written by the caller, in
+    frame order, with their source's log time.
+    """
 
     def __init__(self, streams: Sequence[CameraStream], connections: Sequence[BagConnection],
-                 processor: MaskProcessor, writer: BagWriter, warn: Any) -> None:
+                 processor: MaskProcessor, writer: BagWriter, warn: Any, workers: int = 1) -> None:
+        self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="mask") if workers > 0 else None
+        self._pending: collections.deque[Future[_FrameOutcome]] = collections.deque()
+        self._max_pending = 2 * workers + 2
         self.processor = processor
         self.writer = writer
         self.warn = warn
@@ -328,23 +377,52 @@ class _MaskStage:
         self._time_type = types["builtin_interfaces/msg/Time"]
 
     def handle(self, connection: BagConnection, log_time_ns: int, data: bytes | memoryview, deserialize: Any) -> None:
+        """Mask one message if it is a camera frame; writes happen here, in the caller's thread."""
         stream = self.by_connection.get(id(connection))
         if stream is None:
             return
+        if self._executor is None:
+            self._finish(self._compute(stream, log_time_ns, data, deserialize))
+            return
+        self._pending.append(self._executor.submit(self._compute, stream, log_time_ns, data, deserialize))
+        while self._pending and (len(self._pending) > self._max_pending or self._pending[0].done()):
+            self._finish(self._pending.popleft().result())
+
+    def flush(self) -> None:
+        """Write the masks of every frame still being computed."""
+        while self._pending:
+            self._finish(self._pending.popleft().result())
+
+    def close(self) -> None:
+        if self._executor is not None:
+            for future in self._pending:
+                future.cancel()
+            self._executor.shutdown(wait=True)
+            self._executor = None
+
+    def _compute(self, stream: CameraStream, log_time_ns: int, data: bytes | memoryview,
+                 deserialize: Any) -> _FrameOutcome:
         try:
             message = deserialize(data, stream.image_msgtype)
             image = decode_any(message, stream.image_msgtype)
             result = self.processor.process(image)
         except (BagError, ImageEncodingError) as exc:
-            self._reject(stream, str(exc))
-            return
+            return _FrameOutcome(stream, log_time_ns, None, None, str(exc))
         header = self._header_type(stamp=self._time_type(sec=message.header.stamp.sec,
                                                          nanosec=message.header.stamp.nanosec),
                                    frame_id=message.header.frame_id)
-        self.writer.write_message(self.mask_conns[stream.camera], log_time_ns, self._mono8(header, result.mask))
+        return _FrameOutcome(stream, log_time_ns, header, result, "")
+
+    def _finish(self, outcome: _FrameOutcome) -> None:
+        stream, result = outcome.stream, outcome.result
+        if result is None:
+            self._reject(stream, outcome.error)
+            return
+        self.writer.write_message(self.mask_conns[stream.camera], outcome.log_time_ns,
+                                  self._mono8(outcome.header, result.mask))
         if self.with_probability and result.probability is not None:
-            self.writer.write_message(self.probability_conns[stream.camera], log_time_ns,
-                                      self._mono8(header, result.probability))
+            self.writer.write_message(self.probability_conns[stream.camera], outcome.log_time_ns,
+                                      self._mono8(outcome.header, result.probability))
         self._count(stream, result)
 
     def _mono8(self, header: Any, array: np.ndarray) -> Any:

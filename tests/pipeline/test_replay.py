@@ -4,6 +4,7 @@ its source's stamp, log time and size, damaged inputs processed as far as they c
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import subprocess
@@ -22,7 +23,7 @@ from caustic_ros.errors import BagError, ConfigError
 from caustic_ros.io.bag_reader import open_bag
 from caustic_ros.io.image_codec import decode_any
 from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
-from caustic_ros.pipeline.replay import ReplayConfig, find_camera_streams, replay_bag
+from caustic_ros.pipeline.replay import ReplayConfig, TerminalProgress, find_camera_streams, replay_bag
 
 BAG_KINDS = ("rosbag2_mcap", "rosbag2_sqlite3", "bare_mcap", "bare_db3", "rosbag1")
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -139,7 +140,7 @@ def test_a_bad_image_is_skipped_counted_and_still_copied(recorded_bag, tmp_path)
     class Collect:
         def update(self, *args): ...
         def warn(self, text): warnings.append(text)
-        def close(self): ...
+        def close(self, *, completed): assert completed
 
     summary = replay_bag(recording.path, tmp_path / "out", config=THRESHOLD, progress=Collect())
     left = next(report for report in summary.cameras if report.camera == "/stereo/left")
@@ -164,6 +165,24 @@ def test_an_onnx_model_with_probability_output_and_clean_white_polarity(recorded
     assert np.all(mask[probability > 200] == 0) and np.all(mask[probability < 50] == 255)
     assert summary.model_sha256 == hashlib.sha256(model.read_bytes()).hexdigest()
     assert summary.model_name == "onnx:tiny.onnx"
+
+
+class FakeTerminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("stream_type", [io.StringIO, FakeTerminal])
+def test_progress_draws_carriage_return_lines_only_on_a_terminal_and_ends_with_one_line(recorded_bag, tmp_path,
+                                                                                          stream_type):
+    stream = stream_type()
+    progress = TerminalProgress(stream, interval=0.0)
+    replay_bag(recorded_bag("bare_mcap").path, tmp_path / "out", config=THRESHOLD, progress=progress)
+    text = stream.getvalue()
+    final = text.rstrip("\n").split("\r")[-1]
+    assert "100.0 % 20/20 msgs, 12 frames" in final and final.rstrip("\x1b[K").endswith("fps")
+    assert text.count("\n") == 1
+    assert ("\r" in text) is (stream_type is FakeTerminal)
 
 
 def test_an_explicit_camera_missing_from_the_bag_is_a_config_error(recorded_bag):
