@@ -124,6 +124,10 @@ def _messages(typestore: Any, *, bad_frame: bool, frames: int, width: int,
                        width=width, encoding="bgr8", is_bigendian=0, step=width * 3,
                        data=np.zeros(100, u8))  # far fewer bytes than height * step
         out.append(("/stereo/left/image_raw", "sensor_msgs/msg/Image", stamp + LOG_DELAY_NS, stamp, broken))
+        garbled = _make(typestore, "sensor_msgs/msg/CompressedImage", header=_header(typestore, stamp, "down"),
+                        format="jpeg", data=np.frombuffer(b"\xff\xd8\xff truncated jpeg", u8))
+        out.append(("/down/image_raw/compressed", "sensor_msgs/msg/CompressedImage", stamp + LOG_DELAY_NS + 1, stamp,
+                    garbled))
     return out
 
 

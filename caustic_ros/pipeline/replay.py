@@ -405,8 +405,13 @@ class _MaskStage:
         try:
             message = deserialize(data, stream.image_msgtype)
             image = decode_any(message, stream.image_msgtype)
-            result = self.processor.process(image)
         except (BagError, ImageEncodingError) as exc:
+            return _FrameOutcome(stream, log_time_ns, None, None, str(exc))
+        except Exception as exc:  # a decoder tripping over bytes no camera wrote is still one bad frame
+            return _FrameOutcome(stream, log_time_ns, None, None, f"undecodable image ({type(exc).__name__}: {exc})")
+        try:
+            result = self.processor.process(image)
+        except ImageEncodingError as exc:  # a decodable image the mask stage cannot take; ModelError propagates
             return _FrameOutcome(stream, log_time_ns, None, None, str(exc))
         header = self._header_type(stamp=self._time_type(sec=message.header.stamp.sec,
                                                          nanosec=message.header.stamp.nanosec),

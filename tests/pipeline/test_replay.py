@@ -133,7 +133,7 @@ def test_the_summary_is_stored_in_the_output_and_counts_everything(recorded_bag,
     assert stored["frames_per_second"] > 0 and stored["model_name"] == "threshold"
 
 
-def test_a_bad_image_is_skipped_counted_and_still_copied(recorded_bag, tmp_path):
+def test_bad_images_are_skipped_counted_warned_once_per_topic_and_still_copied(recorded_bag, tmp_path):
     recording = recorded_bag("rosbag2_mcap", bad_frame=True)
     warnings = []
 
@@ -143,10 +143,13 @@ def test_a_bad_image_is_skipped_counted_and_still_copied(recorded_bag, tmp_path)
         def close(self, *, completed): assert completed
 
     summary = replay_bag(recording.path, tmp_path / "out", config=THRESHOLD, progress=Collect())
-    left = next(report for report in summary.cameras if report.camera == "/stereo/left")
-    assert (left.frames, left.rejected, summary.rejected) == (4, 1, 1)
-    assert len(warnings) == 1 and "/stereo/left/image_raw" in warnings[0]
-    assert len([e for e in read_output(tmp_path / "out") if e[0] == "/stereo/left/image_raw"]) == 5
+    reports = {report.camera: (report.frames, report.rejected) for report in summary.cameras}
+    assert reports == {"/stereo/left": (4, 1), "/stereo/right": (4, 0), "/down": (4, 1)}
+    assert summary.rejected == 2
+    assert len(warnings) == 2 and {"/stereo/left/image_raw", "/down/image_raw/compressed"} == {
+        warning.split(" on ")[1].split(":")[0] for warning in warnings}
+    copied = [e[0] for e in read_output(tmp_path / "out")]
+    assert copied.count("/stereo/left/image_raw") == copied.count("/down/image_raw/compressed") == 5
 
 
 def test_an_onnx_model_with_probability_output_and_clean_white_polarity(recorded_bag, tmp_path):
