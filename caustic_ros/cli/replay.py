@@ -20,6 +20,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="ROS 2 parameter file of caustic_mask_node (the live node's)")
     parser.add_argument("--cameras", nargs="+", metavar="CAM",
                         help="camera namespaces to mask (default: the params file's, else every camera in the bag)")
+    parser.add_argument("--input-transport", choices=("auto", "raw", "compressed"),
+                        help="which image topic to read per camera (default: the params file's, else auto: "
+                             "image_raw where recorded, else image_raw/compressed)")
     parser.add_argument("--segmenter", choices=("onnx", "threshold"), help="overrides the params file")
     parser.add_argument("--model", help="ONNX model path; overrides the params file")
     parser.add_argument("--threshold", type=float, help="probability threshold; overrides the params file")
@@ -42,9 +45,10 @@ def run(args: argparse.Namespace) -> int:
 
     mask = MaskConfig()
     cameras: tuple[str, ...] = ()
+    transport = "auto"
     if args.params is not None:
         params = load_mask_params(args.params)
-        mask, cameras = params.mask, params.cameras
+        mask, cameras, transport = params.mask, params.cameras, params.input_transport or "auto"
         if params.ignored:
             print(f"caustic-ros replay: note: parameters not used by the mask stage: {', '.join(params.ignored)}",
                   file=sys.stderr)
@@ -53,11 +57,13 @@ def run(args: argparse.Namespace) -> int:
     mask = dataclasses.replace(mask, **{key: value for key, value in overrides.items() if value is not None})
     if args.cameras:
         cameras = tuple(args.cameras)
+    if args.input_transport:
+        transport = args.input_transport
     if not 0 <= args.workers <= 16:
         msg = f"--workers must be in 0..16, got {args.workers}"
         raise ConfigError(msg)
-    config = ReplayConfig(mask=mask, cameras=cameras, overwrite=args.overwrite, compress=not args.no_compression,
-                          workers=args.workers)
+    config = ReplayConfig(mask=mask, cameras=cameras, input_transport=transport, overwrite=args.overwrite,
+                          compress=not args.no_compression, workers=args.workers)
     progress = TerminalProgress(sys.stderr, quiet=args.quiet)
     summary = replay_bag(args.input, args.output, config=config, progress=progress)
     print(summary.one_line())

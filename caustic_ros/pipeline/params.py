@@ -11,6 +11,7 @@ The file is the one ``ros2 run ... --ros-args --params-file FILE`` takes::
         publish_probability: false
         mask_polarity: caustic_white   # or clean_white (255 = clean)
         cameras: [/stereo/left, /stereo/right]
+        input_transport: raw           # or compressed
 
 Nested maps are read as dotted names (``mask: {threshold: 0.4}`` is ``mask.threshold``)
 and a leading ``mask.`` is accepted, so both flat and grouped layouts work. Sections
@@ -35,6 +36,10 @@ MASK_NODE_NAME = "caustic_mask_node"
 DEFAULT_CAMERAS = ("/stereo/left", "/stereo/right")
 
 MASK_POLARITIES = ("caustic_white", "clean_white")
+INPUT_TRANSPORTS = ("raw", "compressed")
+
+#: Parameters of the live node that concern DDS only; offline tools accept and skip them.
+LIVE_ONLY_PARAMETERS = frozenset({"qos_reliability", "qos_depth", "diagnostics_period"})
 
 _FLOAT_KEYS = ("threshold", "inference_scale")
 _INT_KEYS = ("margin_px", "threads")
@@ -49,12 +54,15 @@ class MaskParams:
     Attributes:
         mask: the mask stage's configuration.
         cameras: camera namespaces listed in the file, empty if none were given.
-        ignored: parameter names in the node's section that the mask stage does not use
-            (other nodes' parameters or typos; callers may warn about them).
+        input_transport: ``raw`` or ``compressed`` if the file says which image topic
+            to read, else ``None``.
+        ignored: parameter names in the node's section that neither the mask stage nor
+            the live node knows (typos, other tools' settings; callers may warn).
     """
 
     mask: MaskConfig
     cameras: tuple[str, ...] = ()
+    input_transport: str | None = None
     ignored: tuple[str, ...] = ()
 
 
@@ -124,6 +132,7 @@ def mask_params_from_dict(parameters: Mapping[str, Any]) -> MaskParams:
     """
     values: dict[str, Any] = {}
     cameras: tuple[str, ...] = ()
+    transport: str | None = None
     ignored: list[str] = []
     for raw_name, value in parameters.items():
         name = raw_name.removeprefix("mask.")
@@ -143,11 +152,16 @@ def mask_params_from_dict(parameters: Mapping[str, Any]) -> MaskParams:
             values["invert_mask"] = polarity == "clean_white"
         elif name == "cameras":
             cameras = _as_cameras(value)
-        else:
+        elif name == "input_transport":
+            transport = _as_str(name, value)
+            if transport not in INPUT_TRANSPORTS:
+                msg = f"input_transport must be raw or compressed, got {transport!r}"
+                raise ConfigError(msg)
+        elif name not in LIVE_ONLY_PARAMETERS:
             ignored.append(raw_name)
     config = MaskConfig(**values)
     config.validate()
-    return MaskParams(mask=config, cameras=cameras, ignored=tuple(sorted(ignored)))
+    return MaskParams(mask=config, cameras=cameras, input_transport=transport, ignored=tuple(sorted(ignored)))
 
 
 def _flatten(parameters: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

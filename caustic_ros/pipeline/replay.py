@@ -50,6 +50,9 @@ class ReplayConfig:
         mask: the mask stage's parameters (the live node's).
         cameras: camera namespaces to process; empty finds them from the bag's
             ``<cam>/image_raw`` and ``<cam>/image_raw/compressed`` topics.
+        input_transport: ``auto`` reads ``<cam>/image_raw`` where recorded and the
+            compressed topic otherwise; ``raw`` or ``compressed`` insists on one (the
+            live node's ``input_transport`` parameter).
         overwrite: replace an existing output bag (only once the new one is complete).
         compress: zstd-compress the output's MCAP chunks.
         workers: background threads that decode and segment frames while the main
@@ -58,6 +61,7 @@ class ReplayConfig:
 
     mask: MaskConfig = dataclasses.field(default_factory=MaskConfig)
     cameras: tuple[str, ...] = ()
+    input_transport: str = "auto"
     overwrite: bool = False
     compress: bool = True
     workers: int = 1
@@ -197,19 +201,27 @@ class TerminalProgress:
         return f"replay {done} msgs, {frames} frames, {fps:.1f} fps"
 
 
-def find_camera_streams(connections: Iterable[BagConnection], cameras: Sequence[str] = ()) -> tuple[CameraStream, ...]:
+def find_camera_streams(connections: Iterable[BagConnection], cameras: Sequence[str] = (),
+                        transport: str = "auto") -> tuple[CameraStream, ...]:
     """Pick each camera's image topic: ``<cam>/image_raw`` if recorded, else the compressed one.
 
     Args:
         connections: the bag's connections.
         cameras: explicit camera namespaces; empty finds every camera in the bag.
+        transport: ``auto``, or ``raw`` / ``compressed`` to use only that kind of topic.
 
     Raises:
         ConfigError: an explicit camera has no image topic in the bag.
         BagError: no camera was given and the bag has no image topic.
     """
+    if transport not in ("auto", "raw", "compressed"):
+        msg = f"input transport must be auto, raw or compressed, got {transport!r}"
+        raise ConfigError(msg)
+    connections = list(connections)
     sources: dict[str, dict[str, str]] = {}
     for conn in connections:
+        if transport != "auto" and ((transport == "raw") != (conn.msgtype == IMAGE_TYPE)):
+            continue
         if conn.msgtype == IMAGE_TYPE and conn.topic.endswith(RAW_SUFFIX):
             sources.setdefault(conn.topic.removesuffix(RAW_SUFFIX), {})["raw"] = conn.topic
         elif conn.msgtype == COMPRESSED_TYPE and conn.topic.endswith(COMPRESSED_SUFFIX):
@@ -225,7 +237,9 @@ def find_camera_streams(connections: Iterable[BagConnection], cameras: Sequence[
         cam = cam if cam != "/" else ""
         if not found:
             known = ", ".join(sorted(sources)) or "none"
-            msg = f"camera {cam or '/'} has no {RAW_SUFFIX} or {COMPRESSED_SUFFIX} topic in the bag (cameras there: {known})"
+            wanted_topics = {"auto": f"{RAW_SUFFIX} or {COMPRESSED_SUFFIX}", "raw": RAW_SUFFIX,
+                             "compressed": COMPRESSED_SUFFIX}[transport]
+            msg = f"camera {cam or '/'} has no {wanted_topics} topic in the bag (cameras there: {known})"
             raise ConfigError(msg)
         topic = found.get("raw") or found["compressed"]
         msgtype = IMAGE_TYPE if "raw" in found else COMPRESSED_TYPE
@@ -265,7 +279,7 @@ def replay_bag(input_path: str | Path, output_path: str | Path, *, config: Repla
 
     try:
         with open_bag(input_path) as bag:
-            streams = find_camera_streams(bag.connections, config.cameras)
+            streams = find_camera_streams(bag.connections, config.cameras, config.input_transport)
             processor = processor or MaskProcessor(config.mask)
             _refuse_output_topics_in_input(bag.connections, streams, processor.config.publish_probability)
             with BagWriter(output_path, overwrite=config.overwrite, source=input_path,

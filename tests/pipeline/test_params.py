@@ -53,15 +53,16 @@ def test_grouped_mask_parameters_are_read_as_dotted_names(tmp_path):
     assert params.mask.threshold == 0.7 and params.mask.sliding_window is True
 
 
-def test_other_parameters_are_listed_as_ignored_and_other_nodes_skipped(tmp_path):
+def test_unknown_parameters_are_listed_as_ignored_and_other_nodes_skipped(tmp_path):
     path = write(tmp_path, """
 caustic_mask_node:
-  ros__parameters: {threshold: 0.5, qos_depth: 10}
+  ros__parameters: {threshold: 0.5, qos_depth: 10, input_transport: compressed, treshold: 0.2}
 caustic_feature_node:
   ros__parameters: {threshold: 0.9}
 """)
     params = load_mask_params(path)
-    assert params.ignored == ("qos_depth",) and params.mask.threshold == 0.5
+    assert params.ignored == ("treshold",)  # the live node's DDS settings are known, the typo is not
+    assert params.mask.threshold == 0.5 and params.input_transport == "compressed"
 
 
 @pytest.mark.parametrize("text, message", [
@@ -69,6 +70,7 @@ caustic_feature_node:
     ("caustic_mask_node:\n  ros__parameters:\n    mask_polarity: black\n", "mask_polarity"),
     ("caustic_mask_node:\n  ros__parameters:\n    margin_px: 2.5\n", "margin_px must be an integer"),
     ("caustic_mask_node:\n  ros__parameters:\n    cameras: /stereo/left\n", "cameras must be a list"),
+    ("caustic_mask_node:\n  ros__parameters:\n    input_transport: theora\n", "input_transport must be"),
     ("caustic_mask_node:\n  threshold: 0.5\n", "has no ros__parameters"),
     ("other_node:\n  ros__parameters: {}\n", "no section for caustic_mask_node"),
     ("caustic_mask_node: [unclosed\n", "not valid YAML"),

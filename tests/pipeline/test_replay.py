@@ -199,6 +199,14 @@ def test_raw_images_are_preferred_over_their_compressed_twin(recorded_bag):
     assert {s.camera: s.image_topic for s in streams} == SOURCES
 
 
+def test_a_compressed_transport_reads_only_compressed_topics(recorded_bag):
+    with open_bag(recorded_bag("bare_mcap").path) as bag:
+        streams = find_camera_streams(bag.connections, transport="compressed")
+        with pytest.raises(ConfigError, match="no /image_raw/compressed topic"):
+            find_camera_streams(bag.connections, ["/stereo/left"], transport="compressed")
+    assert [(s.camera, s.image_topic) for s in streams] == [("/down", "/down/image_raw/compressed")]
+
+
 def test_replaying_a_replayed_bag_is_refused_instead_of_mixing_masks(recorded_bag, tmp_path):
     recording = recorded_bag("bare_mcap")
     replay_bag(recording.path, tmp_path / "once", config=THRESHOLD)
