@@ -468,17 +468,18 @@ class _MaskStage:
 def _summarise(input_path: Path, output_path: Path, input_format: str, byte_identical: bool, messages_in: int,
                messages_out: int, stage: _MaskStage, damage: BagDamage | None, wall: float,
                processor: MaskProcessor, warnings: Sequence[str]) -> ReplaySummary:
-    reports = tuple(CameraReport(camera=stream.camera, image_topic=stream.image_topic, frames=stage.frames[stream.camera],
-                                 rejected=stage.rejected[stream.camera],
-                                 mask_coverage_mean=(stage.coverage_sum[stream.camera] / stage.frames[stream.camera]
-                                                     if stage.frames[stream.camera] else None))
-                    for stream in stage.streams.values())
+    reports = []
+    for stream in stage.streams.values():
+        frames_here = stage.frames[stream.camera]
+        coverage = stage.coverage_sum[stream.camera] / frames_here if frames_here else None
+        reports.append(CameraReport(camera=stream.camera, image_topic=stream.image_topic, frames=frames_here,
+                                    rejected=stage.rejected[stream.camera], mask_coverage_mean=coverage))
     frames = stage.frames_total
     model_path = getattr(processor.segmenter, "path", None)
     return ReplaySummary(
         input=str(input_path), output=str(output_path), input_format=input_format,
         byte_identical_passthrough=byte_identical, messages_in=messages_in, messages_out=messages_out,
-        cameras=reports, frames=frames, rejected=sum(stage.rejected.values()), input_damaged=damage is not None,
+        cameras=tuple(reports), frames=frames, rejected=sum(stage.rejected.values()), input_damaged=damage is not None,
         damage=damage, wall_seconds=round(wall, 3), frames_per_second=round(frames / wall, 2) if wall > 0 else 0.0,
         mask_seconds_mean=stage.mask_seconds / frames if frames else None,
         mask_coverage_mean=sum(stage.coverage_sum.values()) / frames if frames else None,
