@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+REPO_ROOT = Path(__file__).resolve().parents[2]
 _DOMAIN_COUNTER = itertools.count()
 #: Fast DDS accepts domain ids 0..232; stay clear of 0 (everyone's default).
 _DOMAIN_LOW, _DOMAIN_COUNT = 30, 200
@@ -29,6 +30,8 @@ def ros_env(domain_id: int) -> dict[str, str]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
     env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; conflicts with the range above
+    # The node process imports this checkout even where the package is not installed.
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO_ROOT), env.get("PYTHONPATH")]))
     return env
 
 
@@ -71,7 +74,7 @@ class RosPeer:
         from rclpy.executors import SingleThreadedExecutor
 
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
+        rclpy.init(args=[], context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(f"caustic_test_peer_{os.getpid()}", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
