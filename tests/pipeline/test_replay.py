@@ -111,6 +111,20 @@ def test_masks_are_what_the_live_mask_stage_computes_for_each_decoded_frame(reco
                 assert 0 < np.count_nonzero(expected) < expected.size  # the bands are found, the seabed is not
 
 
+def test_recorded_qos_and_message_definitions_are_carried_over(recorded_bag, tmp_path):
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    sensor_qos = Qos(QosHistory.KEEP_LAST, 5, QosReliability.BEST_EFFORT, QosDurability.VOLATILE, QosTime(0, 0),
+                     QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
+    recording = recorded_bag("rosbag2_sqlite3", qos=(sensor_qos,))
+    replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
+    with AnyReader([recording.path]) as source, AnyReader([tmp_path / "out"]) as output:
+        recorded = {c.topic: (c.msgdef.data, c.digest, c.ext.offered_qos_profiles) for c in source.connections}
+        written = {c.topic: (c.msgdef.data, c.digest, c.ext.offered_qos_profiles) for c in output.connections}
+    assert {topic: written[topic] for topic in recorded} == recorded
+    assert written["/stereo/left/caustic_mask"][2][0].reliability == QosReliability.RELIABLE
+
+
 def test_the_output_decodes_with_the_mcap_reader_too(recorded_bag, tmp_path):
     recording = recorded_bag("rosbag1")
     replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
