@@ -14,7 +14,7 @@ setup: $(SETUP_STAMP)
 $(SETUP_STAMP): requirements/runtime.txt setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install -q -r requirements/runtime.txt
-	$(PIP) install -q --no-deps --no-build-isolation -e .
+	$(PIP) install -q --no-deps -e .
 	touch $@
 
 setup-train: $(TRAIN_STAMP)
