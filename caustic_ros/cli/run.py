@@ -1,0 +1,59 @@
+"""``caustic-ros run --params FILE.yaml``: every node of the package in one process."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from pathlib import Path
+
+from caustic_ros.errors import ConfigError
+
+#: ``module:Class`` of every node ``run`` starts, in start order. Each class takes no
+#: positional arguments and reads its parameters (``<node_name>: ros__parameters``).
+NODE_CLASSES: tuple[str, ...] = (
+    "caustic_ros.nodes.mask_node:CausticMaskNode",
+)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("run", help="run every caustic_ros node live on ROS 2 in one process")
+    parser.add_argument("--params", type=Path, default=None, metavar="FILE.yaml",
+                        help="ROS 2 parameter file (see config/stereo_mask.yaml)")
+    parser.add_argument("--threads", type=int, default=0, help="executor threads (0: one per CPU)")
+    parser.add_argument("ros_args", nargs=argparse.REMAINDER,
+                        help="anything after --ros-args is passed to ROS (remaps, -p name:=value)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.params is not None and not args.params.is_file():
+        msg = f"parameter file not found: {args.params}"
+        raise ConfigError(msg)
+    from caustic_ros.nodes.dds_profile import apply_fastdds_profile
+
+    apply_fastdds_profile()  # before rclpy creates the DDS participant
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+
+    ros_args = list(args.ros_args)
+    if ros_args[:1] != ["--ros-args"]:
+        ros_args = ["--ros-args", *ros_args]
+    if args.params is not None:
+        ros_args += ["--params-file", str(args.params)]
+    rclpy.init(args=["caustic-ros", *ros_args])
+    nodes = []
+    try:
+        for path in NODE_CLASSES:
+            module_name, class_name = path.split(":")
+            nodes.append(getattr(importlib.import_module(module_name), class_name)())
+        executor = MultiThreadedExecutor(num_threads=args.threads or None)
+        for node in nodes:
+            executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,80 @@
+# /stereo/left/caustic_mask (sensor_msgs/msg/Image), captured from caustic_mask_node by tests/nodes/capture_msg_examples.py.
+# Printed like `ros2 topic echo --truncate-length 64 /stereo/left/caustic_mask`: longer arrays keep
+# their first 64 elements followed by '...'.
+header:
+  stamp:
+    sec: 1718000000
+    nanosec: 250000000
+  frame_id: stereo_left_optical
+height: 48
+width: 64
+encoding: mono8
+is_bigendian: 0
+step: 64
+data:
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 255
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- 0
+- '...'
+---

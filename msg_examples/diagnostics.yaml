@@ -1,0 +1,37 @@
+# /diagnostics (diagnostic_msgs/msg/DiagnosticArray), captured from caustic_mask_node by tests/nodes/capture_msg_examples.py.
+# Printed like `ros2 topic echo --truncate-length 64 /diagnostics`: longer arrays keep
+# their first 64 elements followed by '...'.
+header:
+  stamp:
+    sec: 1797128300
+    nanosec: 253343357
+  frame_id: ''
+status:
+- level: "\0"
+  name: 'caustic_mask_node: /stereo/left'
+  message: 0.0 Hz, 138 ms
+  hardware_id: /stereo/left
+  values:
+  - key: rate_hz
+    value: '0.00'
+  - key: latency_mean_ms
+    value: '138.5'
+  - key: latency_max_ms
+    value: '138.5'
+  - key: frames_received
+    value: '1'
+  - key: frames_processed
+    value: '1'
+  - key: frames_dropped
+    value: '0'
+  - key: frames_rejected
+    value: '0'
+  - key: frames_failed
+    value: '0'
+  - key: window_s
+    value: '5'
+  - key: segmenter
+    value: threshold
+  - key: last_error
+    value: ''
+---
