@@ -94,11 +94,18 @@ def cached_caustic_field(config: SceneConfig, time_s: float) -> CausticField:
     return caustic_field(surface, config.sun, caustic_depth_levels(config), bins=config.caustic_bins)
 
 
+def safe_altitude(config: SceneConfig) -> float:
+    """The scene's nominal camera altitude, raised to clear the highest rock by 0.15 m
+    where the water allows (never closer than 5 cm to the surface)."""
+    highest = float(cached_seabed(config.seabed).height_m.max())
+    return float(min(max(config.camera_altitude_m, highest + 0.15), config.water_depth_m - 0.05))
+
+
 def nominal_pose(config: SceneConfig, *, x_m: float | None = None, y_m: float | None = None,
                  heading_rad: float = 0.0) -> np.ndarray:
-    """``(4, 4)`` world_T_camera at the scene's nominal altitude and tilt, over the seabed centre by default."""
+    """``(4, 4)`` world_T_camera at the scene's (safe) altitude and tilt, over the seabed centre by default."""
     centre = config.seabed.size_m / 2.0
-    position = np.array([centre if x_m is None else x_m, centre if y_m is None else y_m, config.camera_altitude_m])
+    position = np.array([centre if x_m is None else x_m, centre if y_m is None else y_m, safe_altitude(config)])
     return camera_pose(position, heading_rad=heading_rad, camera_tilt_rad=np.deg2rad(config.camera_tilt_deg))
 
 

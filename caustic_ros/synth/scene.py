@@ -128,9 +128,9 @@ def sample_scene_config(family: str, rng: np.random.Generator, *, depth_range_m:
     wind_speed = float(rng.uniform(1.0, 6.0))
     peak_wavelength = depth * float(rng.uniform(0.25, 0.5))
     # The tile's share of the Cox-Munk slope variance, chosen so that at a moderate breeze
-    # (3.5 m/s) the band focuses near the seabed (RMS slope ~ 0.16 wavelength / depth);
+    # (3.5 m/s) the band focuses near the seabed (RMS slope ~ 0.23 wavelength / depth);
     # the wind then scales the amplitude: calmer = softer, windier = busier networks.
-    band_slope = 0.16 * peak_wavelength / depth * float(np.exp(rng.uniform(np.log(0.8), np.log(1.25))))
+    band_slope = 0.23 * peak_wavelength / depth * float(np.exp(rng.uniform(np.log(0.8), np.log(1.25))))
     slope_scale = band_slope**2 / cox_munk_mean_square_slope(3.5)
     waves = WaveConfig(wind_speed_mps=wind_speed, wind_direction_rad=float(rng.uniform(0, 2 * np.pi)),
                        directional_spread=float(rng.uniform(1.0, 8.0)), peak_wavelength_m=peak_wavelength,

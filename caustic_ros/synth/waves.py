@@ -121,7 +121,8 @@ def _modes(config: WaveConfig) -> _Modes:
     variance *= target / max(float(np.sum(k**2 * variance)), 1e-30)
     rng = np.random.default_rng(config.seed)
     gaussian = rng.standard_normal((2, m, m))
-    h0 = np.sqrt(variance / 2.0) * (gaussian[0] + 1j * gaussian[1])
+    # E|h0|^2 = variance / 2: h(k, t) adds h0(k) and conj(h0(-k)), two independent draws.
+    h0 = np.sqrt(variance / 4.0) * (gaussian[0] + 1j * gaussian[1])
     # Index of -k for every k on the FFT grid.
     h0_minus = np.roll(np.flip(h0, axis=(0, 1)), 1, axis=(0, 1))
     return _Modes(kx=kx, ky=ky, omega=angular_frequency(k, config.water_depth_m),

@@ -1,0 +1,75 @@
+"""``caustic-ros synth OUTPUT``: synthetic caustic datasets (R-CAUSTIC layout) and dive bags.
+
+Examples::
+
+    caustic-ros synth data/synth --families sand_ripples,pebbles --count 200 --size 512x384 --split train
+    caustic-ros synth bags/demo_dive --bag --compressed --frames 60 --rate 10 --size 640x480
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from caustic_ros.errors import ConfigError
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        msg = f"size must be WIDTHxHEIGHT, e.g. 512x384, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    return width, height
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("synth", help="render synthetic caustic image datasets or dive bags")
+    parser.add_argument("output", type=Path, metavar="OUTPUT",
+                        help="dataset root (files go to OUTPUT/SPLIT) or, with --bag, the bag directory")
+    parser.add_argument("--bag", action="store_true", help="write a rosbag2/MCAP stereo dive bag")
+    parser.add_argument("--families", default="", help="comma-separated scene families (default: all); "
+                        "with --bag the first one is used")
+    parser.add_argument("--count", type=int, default=70, help="images in the dataset (families in turn)")
+    parser.add_argument("--size", type=_size, default=None, help="WIDTHxHEIGHT (default 512x384, bags 640x480)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--split", default="train", help="dataset sub-directory")
+    parser.add_argument("--frames-per-scene", type=int, default=4, help="dataset frames drawn from each scene")
+    parser.add_argument("--jpeg-quality", type=int, default=None, help="JPEG quality (default 92, bags 90)")
+    parser.add_argument("--frames", type=int, default=60, help="bag: frames per camera")
+    parser.add_argument("--rate", type=float, default=10.0, help="bag: frame rate in Hz")
+    parser.add_argument("--compressed", action="store_true", help="bag: image_raw/compressed JPEGs, not raw bgr8")
+    parser.add_argument("--mono", action="store_true", help="bag: left camera only")
+    parser.add_argument("--ground-truth-masks", action="store_true",
+                        help="bag: also write /ground_truth/stereo/<side>/caustic_mask (mono8)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing output of this tool")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from caustic_ros.synth.seabed import SCENE_FAMILIES
+
+    families = tuple(name.strip() for name in args.families.split(",") if name.strip()) or SCENE_FAMILIES
+    unknown = [name for name in families if name not in SCENE_FAMILIES]
+    if unknown:
+        msg = f"unknown families {', '.join(unknown)}; known: {', '.join(SCENE_FAMILIES)}"
+        raise ConfigError(msg)
+    if args.bag:
+        from caustic_ros.synth.dive_bag import write_dive_bag
+
+        summary = write_dive_bag(args.output, seed=args.seed, frames=args.frames, rate_hz=args.rate,
+                                 size=args.size or (640, 480), compressed=args.compressed, stereo=not args.mono,
+                                 family=families[0] if args.families else "mixed_bright",
+                                 jpeg_quality=args.jpeg_quality or 90, ground_truth_masks=args.ground_truth_masks,
+                                 overwrite=args.overwrite)
+        topics = ", ".join(f"{topic} x{count}" for topic, count in summary.topics.items())
+        print(f"{summary.path}: {summary.frames} frames, {summary.bytes_on_disk / 1e6:.1f} MB, "
+              f"{summary.scene.family} at {summary.scene.water_depth_m:.2f} m; {topics}")
+        return 0
+    from caustic_ros.synth.dataset import write_image_dataset
+
+    directory = write_image_dataset(args.output, families=families, count=args.count, size=args.size or (512, 384),
+                                    seed=args.seed, split=args.split, frames_per_scene=args.frames_per_scene,
+                                    jpeg_quality=args.jpeg_quality or 92, overwrite=args.overwrite)
+    print(f"{directory}: {args.count} images of {', '.join(families)}")
+    return 0

@@ -1,0 +1,107 @@
+"""Rendered frames: determinism, ground truth, geometry and labels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from caustic_ros.errors import GeometryError
+from caustic_ros.synth.camera import CameraModel
+from caustic_ros.synth.render import nominal_pose, render_frame
+from caustic_ros.synth.scene import sample_scene_config
+from caustic_ros.synth.seabed import SCENE_FAMILIES
+
+CAMERA = CameraModel.from_fov(160, 120)
+
+
+def _config(family: str, seed: int = 0):  # noqa: ANN202 - a SceneConfig
+    return sample_scene_config(family, np.random.default_rng(seed), seabed_texels=256)
+
+
+def test_the_same_scene_time_pose_and_seed_give_byte_identical_arrays() -> None:
+    config = _config("pebbles")
+    first = render_frame(config, time_s=1.5, camera=CAMERA, seed=7)
+    second = render_frame(_config("pebbles"), time_s=1.5, camera=CAMERA, seed=7)
+    for name in ("image", "reference", "mask", "depth", "bright_object_mask", "irradiance"):
+        assert np.array_equal(getattr(first, name), getattr(second, name)), name
+    other_seed = render_frame(config, time_s=1.5, camera=CAMERA, seed=8)
+    assert not np.array_equal(first.image, other_seed.image)
+
+
+def test_frames_have_the_documented_layout() -> None:
+    frame = render_frame(_config("cobbles"), time_s=0.0, camera=CAMERA)
+    assert frame.image.shape == frame.reference.shape == (120, 160, 3)
+    assert frame.image.dtype == frame.reference.dtype == frame.mask.dtype == np.uint8
+    assert frame.mask.shape == frame.depth.shape == frame.bright_object_mask.shape == (120, 160)
+    assert frame.depth.dtype == np.float32 and frame.bright_object_mask.dtype == bool
+    assert set(np.unique(frame.mask)) <= {0, 255}
+    assert frame.pose.shape == (4, 4) and frame.K.shape == (3, 3)
+    assert frame.family == "cobbles"
+
+
+def test_caustic_frames_have_a_realistic_mask_coverage_on_brightened_pixels() -> None:
+    for family in ("sand_ripples", "flat_rock", "seagrass"):
+        frame = render_frame(_config(family, 3), time_s=2.0, camera=CAMERA)
+        coverage = np.mean(frame.mask > 0)
+        assert 0.05 < coverage < 0.5, family
+        caustic = frame.mask > 0
+        assert frame.irradiance[caustic].mean() > 1.3 > frame.irradiance[~caustic].mean()
+
+
+def test_a_calm_surface_gives_an_empty_mask() -> None:
+    frame = render_frame(_config("sand_ripples"), time_s=0.0, camera=CAMERA, calm_surface=True)
+    assert not frame.mask.any()
+    assert np.abs(frame.image.astype(int) - frame.reference.astype(int)).mean() < 4
+
+
+def test_caustics_move_with_wave_time() -> None:
+    config = _config("flat_rock")
+    now = render_frame(config, time_s=1.0, camera=CAMERA)
+    later = render_frame(config, time_s=1.5, camera=CAMERA)
+    assert np.mean((now.mask > 0) != (later.mask > 0)) > 0.05
+    assert np.array_equal(now.depth, later.depth)
+
+
+def test_depth_is_the_camera_height_at_the_image_centre_for_a_nadir_camera() -> None:
+    config = _config("sand_ripples", 4)
+    pose = nominal_pose(config)
+    pose[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    frame = render_frame(config, time_s=0.0, camera=CAMERA, pose=pose)
+    assert frame.depth[60, 80] == pytest.approx(pose[2, 3], abs=0.06)
+    assert frame.depth.min() > 0
+
+
+def test_the_blue_green_cast_grows_with_range() -> None:
+    shallow = render_frame(sample_scene_config("sand_ripples", np.random.default_rng(1), depth_range_m=(0.6, 0.6),
+                                               seabed_texels=256), time_s=0.0, camera=CAMERA)
+    deep = render_frame(sample_scene_config("sand_ripples", np.random.default_rng(1), depth_range_m=(3.0, 3.0),
+                                            seabed_texels=256), time_s=0.0, camera=CAMERA)
+
+    def red_share(image: np.ndarray) -> float:
+        return float(image[..., 2].mean() / image.mean())
+
+    assert red_share(deep.reference) < red_share(shallow.reference)
+
+
+@pytest.mark.parametrize("family", SCENE_FAMILIES)
+def test_every_family_renders_with_caustics(family: str) -> None:
+    frame = render_frame(_config(family, 2), time_s=0.5, camera=CAMERA)
+    assert 0.02 < np.mean(frame.mask > 0) < 0.6
+    assert 30 < frame.reference.mean() < 200
+
+
+def test_mixed_bright_scenes_label_their_bright_objects() -> None:
+    fractions = []
+    for seed in range(3):
+        config = _config("mixed_bright", seed)
+        frame = render_frame(config, time_s=0.0, camera=CAMERA)
+        fractions.append(frame.bright_object_mask.mean())
+    assert max(fractions) > 0.005
+
+
+def test_a_camera_outside_the_water_is_refused() -> None:
+    config = _config("pebbles")
+    pose = nominal_pose(config)
+    pose[2, 3] = config.water_depth_m + 0.5
+    with pytest.raises(GeometryError):
+        render_frame(config, time_s=0.0, camera=CAMERA, pose=pose)
