@@ -11,8 +11,10 @@ On disk::
 files itself is read as one split named ``""``. The synthetic world writes the same
 layout (:mod:`caustic_ros.synth`), so real and synthetic data share one reader.
 
-A manifest is either ``{"samples": [{"id": ..., "family": ...}, ...]}``,
-``{"samples": {id: {...}}}`` or ``{id: {...}}``; ids may carry the ``img_`` prefix.
+A manifest is either ``{"frames": [{"id": ..., "family": ...}, ...]}`` (what
+:func:`caustic_ros.synth.dataset.write_image_dataset` writes), the same under
+``"samples"``, ``{"samples": {id: {...}}}`` or ``{id: {...}}``; ids may carry the
+``img_`` prefix.
 """
 
 from __future__ import annotations
@@ -210,7 +212,10 @@ def _read_manifest(path: Path) -> dict[str, str]:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         msg = f"cannot read dataset manifest {path}: {exc}"
         raise DatasetError(msg) from None
-    entries = data.get("samples", data) if isinstance(data, dict) else data
+    entries = data
+    if isinstance(data, dict):
+        # The synthetic writer lists records under "frames"; other tools use "samples".
+        entries = data.get("frames", data.get("samples", data))
     records: list[tuple[str, object]] = []
     if isinstance(entries, dict):
         records = [(str(key), value) for key, value in entries.items()]

@@ -1,0 +1,174 @@
+"""``caustic-ros train``: train a caustic segmentation network and export it to ONNX (paper Sec. 4.1.1)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+
+from caustic_ros.errors import ConfigError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "train", help="train a segmentation network (paper recipe) and export ONNX + model card",
+        description="Defaults are the paper's recipe: 128 px patches, SGD lr 0.01, momentum 0.9, weight "
+                    "decay 5e-4, batch 60, 30 epochs of 10000 patches, lr / 10 after epoch 20.")
+    parser.add_argument("--data", nargs="+", type=Path, default=[], metavar="ROOT",
+                        help="dataset roots in the R-CAUSTIC layout (<root>/<split>/img_<id>, gts_<id>)")
+    parser.add_argument("--synthetic", default="", metavar="FAMILIES",
+                        help="also train on frames of the synthetic world: comma-separated families or 'all'")
+    parser.add_argument("--synthetic-frames", type=int, default=210, help="synthetic training frames to render")
+    parser.add_argument("--synthetic-size", default="384x288", metavar="WxH", help="synthetic frame size")
+    parser.add_argument("--arch", default="causticnet", help="architecture (see caustic_ros.train.architectures)")
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--budget-minutes", type=float, default=None,
+                        help="stop after this much wall time (lr schedule scaled to it) and still export")
+    parser.add_argument("--lr", type=float, default=0.01)
+    parser.add_argument("--batch-size", type=int, default=60)
+    parser.add_argument("--patch-size", type=int, default=128)
+    parser.add_argument("--samples-per-epoch", type=int, default=10_000)
+    parser.add_argument("--dice", type=float, default=0.0, help="weight of a soft Dice term added to the BCE")
+    parser.add_argument("--validate-every", type=int, default=100, help="iterations between validation logs")
+    parser.add_argument("--val-fraction", type=float, default=0.1,
+                        help="share of images held out when the data has no val split")
+    parser.add_argument("--max-side", type=int, default=1600, help="downscale dataset images to this longer side")
+    parser.add_argument("--pool-size", type=int, default=200, help="dataset images held in memory per epoch")
+    parser.add_argument("--no-augment", action="store_true", help="plain random crops only")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    parser.add_argument("--output", type=Path, default=Path("model.onnx"), help="ONNX file; model.md goes next to it")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    parser.set_defaults(func=run)
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        msg = f"size must look like 384x288, got {text!r}"
+        raise ConfigError(msg) from None
+    if width < 64 or height < 64:
+        msg = f"synthetic size must be at least 64x64, got {text}"
+        raise ConfigError(msg)
+    return width, height
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from caustic_ros.datasets.rcaustic import find_samples
+    from caustic_ros.train.architectures import architecture_info
+    from caustic_ros.train.augment import AugmentConfig
+    from caustic_ros.train.data import ImagePool, load_limited, render_synthetic_images, split_samples
+    from caustic_ros.train.export import export_onnx
+    from caustic_ros.train.flops import torch_flops
+    from caustic_ros.train.model_card import write_model_card
+    from caustic_ros.train.trainer import LogEntry, TrainConfig, train
+
+    info = architecture_info(args.arch)
+    if not args.data and not args.synthetic:
+        msg = "give --data ROOT... and/or --synthetic FAMILIES"
+        raise ConfigError(msg)
+    output: Path = args.output
+    if output.suffix.lower() != ".onnx":
+        msg = f"--output must end in .onnx, got {output}"
+        raise ConfigError(msg)
+    card = output.with_suffix(".md")
+    for path in (output, card):
+        if path.exists() and not args.overwrite:
+            msg = f"{path} exists; pass --overwrite to replace it"
+            raise ConfigError(msg)
+    config = TrainConfig(architecture=args.arch, epochs=args.epochs, learning_rate=args.lr,
+                         batch_size=args.batch_size, lr_drop_epoch=max(1, round(args.epochs * 2 / 3)),
+                         patch_size=args.patch_size, samples_per_epoch=args.samples_per_epoch,
+                         budget_minutes=args.budget_minutes, dice_weight=args.dice,
+                         validate_every=args.validate_every, seed=args.seed, threads=args.threads,
+                         device=args.device)
+    config.validate()
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    rng = np.random.default_rng([args.seed, 0xDA7A])
+    training_images: list = []
+    validation_images: list = []
+    described: list[str] = []
+    pool = None
+    if args.data:
+        samples = [sample for root in args.data for sample in find_samples(root)]
+        split = split_samples(samples, validation_fraction=args.val_fraction, seed=args.seed)
+        print(f"data: {len(split.train)} training and {len(split.validation)} validation images "
+              f"from {', '.join(str(r) for r in args.data)}", flush=True)
+        pool = ImagePool(split.train, capacity=args.pool_size, max_side=args.max_side, rng=rng)
+        validation_images.extend(load_limited(s, args.max_side) for s in split.validation)
+        described.append(f"{len(split.train)} images from {', '.join(str(r) for r in args.data)}")
+    if args.synthetic:
+        from caustic_ros.synth.seabed import SCENE_FAMILIES
+
+        families = SCENE_FAMILIES if args.synthetic == "all" else tuple(
+            name.strip() for name in args.synthetic.split(",") if name.strip())
+        size = _parse_size(args.synthetic_size)
+        val_count = max(len(families), round(args.synthetic_frames * args.val_fraction))
+        print(f"synthetic: rendering {args.synthetic_frames} + {val_count} frames of {', '.join(families)} "
+              f"at {size[0]}x{size[1]}", flush=True)
+        training_images = render_synthetic_images(families, args.synthetic_frames, size=size, seed=args.seed,
+                                                  progress=_progress)
+        validation_images.extend(render_synthetic_images(families, val_count, size=size, seed=args.seed + 10_007,
+                                                         frames_per_scene=1))
+        described.append(f"{args.synthetic_frames} synthetic {size[0]}x{size[1]} frames ({', '.join(families)})")
+    if pool is not None:
+        pool.extra = tuple(training_images)
+    training = pool if pool is not None else training_images
+
+    def log(entry: LogEntry) -> None:
+        v = entry.validation
+        print(f"iter {entry.iteration:6d} epoch {entry.epoch:5.2f} {entry.seconds / 60:5.1f} min lr {entry.learning_rate:g} "
+              f"loss {entry.train_loss:.4f} | val loss {v.loss:.4f} acc {100 * v.accuracy:.2f} % "
+              f"caustic F1 {100 * v.caustic_f1:.2f} % (P {100 * v.precision:.1f} R {100 * v.recall:.1f})", flush=True)
+
+    augment = AugmentConfig.none() if args.no_augment else AugmentConfig()
+    result = train(config, training, validation_images, augment=augment, log=log)  # type: ignore[arg-type]
+    final = result.final
+    data_description = "; ".join(described)
+    metadata = {
+        "architecture": args.arch, "dataset": data_description, "seed": args.seed,
+        "epochs": f"{result.epochs_completed:.3f}", "iterations": result.iterations,
+        "val_accuracy": f"{final.accuracy:.5f}", "val_caustic_f1": f"{final.caustic_f1:.5f}",
+        "val_non_caustic_f1": f"{final.non_caustic_f1:.5f}", "val_loss": f"{final.loss:.5f}",
+        "recipe": f"SGD lr {config.learning_rate} momentum {config.momentum} wd {config.weight_decay} "
+                  f"batch {config.batch_size} patch {config.patch_size} dice {config.dice_weight}",
+    }
+    export_onnx(result.model, output, contract=info.contract(), metadata=metadata)
+    flops = torch_flops(result.model, 480, 640).flops
+    write_model_card(card, model_file=output.name, config=config, result=result, data_description=data_description,
+                     command=_command_line(args),
+                     flops_640x480=flops)
+    print(f"wrote {output} and {card}: {result.iterations} iterations, val accuracy {100 * final.accuracy:.2f} %, "
+          f"caustic F1 {100 * final.caustic_f1:.2f} %", flush=True)
+    return 0
+
+
+def _progress(done: int, total: int) -> None:
+    if done == total or done % 20 == 0:
+        print(f"  rendered {done}/{total}", flush=True)
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """The options that shaped the model, as a command line that repeats the training."""
+    parts = ["caustic-ros", "train"]
+    if args.data:
+        parts += ["--data", *(str(root) for root in args.data)]
+    if args.synthetic:
+        parts += ["--synthetic", args.synthetic, "--synthetic-frames", str(args.synthetic_frames),
+                  "--synthetic-size", args.synthetic_size]
+    parts += ["--arch", args.arch, "--epochs", str(args.epochs), "--lr", str(args.lr), "--batch-size",
+              str(args.batch_size), "--patch-size", str(args.patch_size), "--samples-per-epoch",
+              str(args.samples_per_epoch), "--dice", str(args.dice), "--seed", str(args.seed)]
+    if args.budget_minutes:
+        parts += ["--budget-minutes", str(args.budget_minutes)]
+    if args.no_augment:
+        parts.append("--no-augment")
+    parts += ["--output", str(args.output)]
+    return " ".join(shlex.quote(part) for part in parts)

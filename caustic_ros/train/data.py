@@ -1,0 +1,204 @@
+"""Labelled images for training: R-CAUSTIC folders or the synthetic world, and patch batches.
+
+Images are held in memory downscaled to ``max_side`` (R-CAUSTIC frames are 4000x3000;
+the random zoom of :mod:`caustic_ros.train.augment` still shows caustics at many line
+widths). Large datasets are read through an :class:`ImagePool` that holds a random
+subset and is refreshed every epoch, like the paper's 10 images per subset per epoch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from caustic_ros.datasets.errors import DatasetError
+from caustic_ros.datasets.patches import sliding_window_corners
+from caustic_ros.datasets.rcaustic import CausticSample, LabelledImage, load_sample
+from caustic_ros.train.augment import AugmentConfig, augmented_patch
+
+#: Path of in-memory synthetic samples, which have no file.
+_NO_PATH = Path()
+
+
+@dataclasses.dataclass(frozen=True)
+class DataSplit:
+    """Which samples train and which validate."""
+
+    train: tuple[CausticSample, ...]
+    validation: tuple[CausticSample, ...]
+
+
+def split_samples(samples: Sequence[CausticSample], *, validation_fraction: float, seed: int) -> DataSplit:
+    """Hold out validation samples: every ``val``/``validation`` split if any, else a seeded fraction.
+
+    Raises:
+        DatasetError: no samples, or too few to hold any out.
+    """
+    if not samples:
+        msg = "no training samples"
+        raise DatasetError(msg)
+    named = [s for s in samples if s.split.lower() in ("val", "validation")]
+    if named:
+        rest = [s for s in samples if s.split.lower() not in ("val", "validation", "test")]
+        if not rest:
+            msg = "the datasets hold only validation/test splits, nothing to train on"
+            raise DatasetError(msg)
+        return DataSplit(train=tuple(rest), validation=tuple(named))
+    pool = [s for s in samples if s.split.lower() != "test"]
+    if len(pool) < 2:
+        msg = f"need at least 2 images to hold one out for validation, got {len(pool)}"
+        raise DatasetError(msg)
+    order = np.random.default_rng([seed, 0x5A1]).permutation(len(pool))
+    count = min(len(pool) - 1, max(1, round(validation_fraction * len(pool))))
+    held = set(order[:count].tolist())
+    return DataSplit(train=tuple(s for i, s in enumerate(pool) if i not in held),
+                     validation=tuple(s for i, s in enumerate(pool) if i in held))
+
+
+def load_limited(sample: CausticSample, max_side: int) -> LabelledImage:
+    """:func:`load_sample`, downscaled so that the longer side is at most ``max_side``."""
+    labelled = load_sample(sample)
+    return _limit(labelled, max_side)
+
+
+def _limit(labelled: LabelledImage, max_side: int) -> LabelledImage:
+    height, width = labelled.mask.shape
+    scale = max_side / max(height, width)
+    if scale >= 1.0:
+        return labelled
+    size = (max(1, round(width * scale)), max(1, round(height * scale)))
+    image = cv2.resize(labelled.image, size, interpolation=cv2.INTER_AREA)
+    mask = cv2.resize(labelled.mask.astype(np.float32), size, interpolation=cv2.INTER_AREA) >= 0.5
+    return LabelledImage(image=image, mask=mask, sample=labelled.sample)
+
+
+class ImagePool:
+    """The training images in memory: all of them, or a random ``capacity`` refreshed per epoch.
+
+    ``extra`` images (e.g. rendered synthetic frames) are always part of :attr:`images`.
+    """
+
+    def __init__(self, samples: Sequence[CausticSample], *, capacity: int, max_side: int,
+                 rng: np.random.Generator, extra: Sequence[LabelledImage] = ()) -> None:
+        self.samples = tuple(samples)
+        self.capacity = capacity
+        self.max_side = max_side
+        self.extra = tuple(extra)
+        self._rng = rng
+        self._loaded: list[LabelledImage] = []
+        self.refresh()
+
+    @property
+    def images(self) -> list[LabelledImage]:
+        return self._loaded + list(self.extra)
+
+    def refresh(self) -> None:
+        """Load a new random subset (a no-op when every sample fits)."""
+        if self._loaded and len(self.samples) <= self.capacity:
+            return
+        chosen = self._rng.permutation(len(self.samples))[:self.capacity]
+        self._loaded = [load_limited(self.samples[i], self.max_side) for i in sorted(chosen.tolist())]
+
+
+@dataclasses.dataclass(frozen=True)
+class PatchBatch:
+    """``images`` ``(B, 3, S, S) float32`` RGB / 255 and ``masks`` ``(B, 1, S, S) float32`` 0/1."""
+
+    images: torch.Tensor
+    masks: torch.Tensor
+
+
+def to_tensor_batch(patches: Sequence[np.ndarray], masks: Sequence[np.ndarray]) -> PatchBatch:
+    """BGR uint8 patches and bool masks -> the contract's input layout (RGB / 255)."""
+    stacked = np.stack(patches)[..., ::-1]                      # (B, S, S, 3) RGB
+    images = torch.from_numpy(np.ascontiguousarray(stacked.transpose(0, 3, 1, 2))).float().div_(255.0)
+    labels = torch.from_numpy(np.stack(masks).astype(np.float32))[:, None]
+    return PatchBatch(images=images, masks=labels)
+
+
+def random_batch(images: Sequence[LabelledImage], *, batch_size: int, patch_size: int,
+                 rng: np.random.Generator, augment: AugmentConfig) -> PatchBatch:
+    """``batch_size`` augmented random patches, each from a uniformly chosen image."""
+    patches, masks = [], []
+    for index in rng.integers(0, len(images), size=batch_size):
+        labelled = images[int(index)]
+        patch, mask = augmented_patch(labelled.image, labelled.mask, patch_size, rng, augment)
+        patches.append(patch)
+        masks.append(mask)
+    return to_tensor_batch(patches, masks)
+
+
+def validation_batches(images: Sequence[LabelledImage], *, patch_size: int, max_patches: int,
+                       batch_size: int, seed: int) -> list[PatchBatch]:
+    """Fixed validation patches: the sliding window with stride = patch size, a seeded subset.
+
+    Images smaller than a patch are enlarged to fit.
+    """
+    patches, masks = [], []
+    for labelled in images:
+        image, mask = labelled.image, labelled.mask
+        if min(mask.shape) < patch_size:
+            scale = patch_size / min(mask.shape)
+            size = (max(patch_size, round(mask.shape[1] * scale)), max(patch_size, round(mask.shape[0] * scale)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+            mask = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+        for corner in sliding_window_corners(0, *mask.shape, size=patch_size, stride=patch_size):
+            patches.append(image[corner.y:corner.y + patch_size, corner.x:corner.x + patch_size])
+            masks.append(mask[corner.y:corner.y + patch_size, corner.x:corner.x + patch_size])
+    if len(patches) > max_patches:
+        keep = np.sort(np.random.default_rng([seed, 0x7A1]).permutation(len(patches))[:max_patches])
+        patches = [patches[i] for i in keep]
+        masks = [masks[i] for i in keep]
+    return [to_tensor_batch(patches[i:i + batch_size], masks[i:i + batch_size])
+            for i in range(0, len(patches), batch_size)]
+
+
+def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[int, int], seed: int,
+                            frames_per_scene: int = 3,
+                            progress: Callable[[int, int], None] | None = None) -> list[LabelledImage]:
+    """Render ``count`` labelled frames of the synthetic world in memory, families in turn.
+
+    Each scene gives ``frames_per_scene`` frames at other wave times, positions and
+    headings; the camera's field of view varies from 50 to 95 degrees and the frames go
+    through JPEG as camera files do, before the ground truth is made.
+
+    Args:
+        families: scene families (:data:`caustic_ros.synth.seabed.SCENE_FAMILIES`).
+        count: frames in total.
+        size: ``(width, height)``.
+        seed: the same arguments give the same frames.
+        progress: called with ``(done, count)`` after each frame.
+
+    Raises:
+        caustic_ros.errors.ConfigError: unknown family.
+    """
+    from caustic_ros.synth.camera import CameraModel
+    from caustic_ros.synth.render import nominal_pose, render_frame
+    from caustic_ros.synth.scene import sample_scene_config
+
+    width, height = size
+    rng = np.random.default_rng([seed, 0x5E7])
+    images: list[LabelledImage] = []
+    config = None
+    for index in range(count):
+        family = families[(index // frames_per_scene) % len(families)]
+        if index % frames_per_scene == 0:
+            config = sample_scene_config(family, rng)
+        assert config is not None
+        camera = CameraModel.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(50.0, 95.0)))
+        pose = nominal_pose(config, x_m=float(rng.uniform(0, config.seabed.size_m)),
+                            y_m=float(rng.uniform(0, config.seabed.size_m)),
+                            heading_rad=float(rng.uniform(0, 2 * np.pi)))
+        frame = render_frame(config, time_s=float(rng.uniform(0.0, 600.0)), camera=camera, pose=pose,
+                             seed=seed * 100003 + index, jpeg_quality=int(rng.integers(70, 96)))
+        sample = CausticSample(sample_id=f"synth_{index:05d}", split="synthetic", image_path=_NO_PATH,
+                               mask_path=_NO_PATH, family=family)
+        images.append(LabelledImage(image=frame.image, mask=frame.mask > 0, sample=sample))
+        if progress:
+            progress(index + 1, count)
+    return images
