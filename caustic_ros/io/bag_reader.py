@@ -226,10 +226,10 @@ def _mcap_files(path: Path, bag_format: BagFormat) -> list[Path]:
 
 
 def _rosbag2_info(path: Path) -> dict[str, Any]:
-    from ruamel.yaml import YAML
+    import yaml
 
     try:
-        loaded = YAML(typ="safe").load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        loaded = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
         info = loaded["rosbag2_bagfile_information"]
     except Exception:  # an unreadable metadata file just means no recovery hints
         return {}

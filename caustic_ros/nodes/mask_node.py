@@ -37,7 +37,7 @@ from caustic_ros.errors import CausticError, ConfigError, ImageEncodingError
 from caustic_ros.io.image_codec import ImageFields, decode_compressed, decode_image, encode_image
 from caustic_ros.nodes.dds_profile import apply_fastdds_profile
 from caustic_ros.nodes.frame_stats import FrameStats
-from caustic_ros.nodes.mask_parameters import (
+from caustic_ros.pipeline.mask_parameters import (
     MASK_NODE_PARAMETERS,
     PROCESSOR_PARAMETERS,
     MaskNodeSettings,

@@ -27,25 +27,11 @@ from pathlib import Path
 from typing import Any
 
 from caustic_ros.errors import ConfigError
+from caustic_ros.pipeline.mask_parameters import PARAMETERS_BY_NAME, default_values, validate_mask_node_values
 from caustic_ros.pipeline.mask_processor import MaskConfig
 
 #: The node whose section the mask parameters are read from.
 MASK_NODE_NAME = "caustic_mask_node"
-
-#: Default cameras when neither the file nor the bag says otherwise (DESIGN.md).
-DEFAULT_CAMERAS = ("/stereo/left", "/stereo/right")
-
-MASK_POLARITIES = ("caustic_white", "clean_white")
-INPUT_TRANSPORTS = ("raw", "compressed")
-
-#: Parameters of the live node that concern DDS only; offline tools accept and skip them.
-LIVE_ONLY_PARAMETERS = frozenset({"qos_reliability", "qos_depth", "diagnostics_period"})
-
-_FLOAT_KEYS = ("threshold", "inference_scale")
-_INT_KEYS = ("margin_px", "threads")
-_BOOL_KEYS = ("sliding_window", "publish_probability", "invert_mask")
-_STR_KEYS = ("segmenter", "model_path")
-
 
 @dataclasses.dataclass(frozen=True)
 class MaskParams:
@@ -73,7 +59,7 @@ def load_mask_params(path: str | os.PathLike[str], node_name: str = MASK_NODE_NA
         ConfigError: one line, for a missing or unparsable file, a file without a
             section for ``node_name`` or ``/**``, or an invalid value.
     """
-    from ruamel.yaml import YAML, YAMLError
+    import yaml
 
     path = Path(path)
     try:
@@ -82,8 +68,8 @@ def load_mask_params(path: str | os.PathLike[str], node_name: str = MASK_NODE_NA
         msg = f"cannot read parameter file {path}: {exc.strerror}"
         raise ConfigError(msg) from None
     try:
-        document = YAML(typ="safe").load(text)
-    except YAMLError as exc:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
         first = " ".join(str(exc).split())[:200]
         msg = f"parameter file {path} is not valid YAML: {first}"
         raise ConfigError(msg) from None
@@ -127,41 +113,36 @@ def mask_params_from_document(document: Any, node_name: str = MASK_NODE_NAME) ->
 def mask_params_from_dict(parameters: Mapping[str, Any]) -> MaskParams:
     """Build :class:`MaskParams` from flat parameter names and values (as the node has them).
 
+    Values are type-checked against the node's parameter table and validated by the
+    same function the live node uses, so a file accepted here is accepted there.
+
     Raises:
         ConfigError: a value of the wrong type or out of range.
     """
-    values: dict[str, Any] = {}
-    cameras: tuple[str, ...] = ()
-    transport: str | None = None
+    given: dict[str, Any] = {}
     ignored: list[str] = []
     for raw_name, value in parameters.items():
         name = raw_name.removeprefix("mask.")
-        if name in _FLOAT_KEYS:
-            values[name] = _as_float(name, value)
-        elif name in _INT_KEYS:
-            values[name] = _as_int(name, value)
-        elif name in _BOOL_KEYS:
-            values[name] = _as_bool(name, value)
-        elif name in _STR_KEYS:
-            values[name] = _as_str(name, value)
-        elif name == "mask_polarity":
-            polarity = _as_str(name, value)
-            if polarity not in MASK_POLARITIES:
-                msg = f"mask_polarity must be caustic_white or clean_white, got {polarity!r}"
-                raise ConfigError(msg)
-            values["invert_mask"] = polarity == "clean_white"
-        elif name == "cameras":
-            cameras = _as_cameras(value)
-        elif name == "input_transport":
-            transport = _as_str(name, value)
-            if transport not in INPUT_TRANSPORTS:
-                msg = f"input_transport must be raw or compressed, got {transport!r}"
-                raise ConfigError(msg)
-        elif name not in LIVE_ONLY_PARAMETERS:
+        spec = PARAMETERS_BY_NAME.get(name)
+        if spec is None:
             ignored.append(raw_name)
-    config = MaskConfig(**values)
-    config.validate()
-    return MaskParams(mask=config, cameras=cameras, input_transport=transport, ignored=tuple(sorted(ignored)))
+            continue
+        kind = type(spec.default)
+        if kind is float:
+            value = _as_float(name, value)
+        elif kind is int:
+            value = _as_int(name, value)
+        elif kind is bool:
+            value = _as_bool(name, value)
+        elif kind is str:
+            value = _as_str(name, value)
+        else:
+            value = _as_cameras(value)
+        given[name] = value
+    settings = validate_mask_node_values(default_values() | given)
+    return MaskParams(mask=settings.mask, cameras=settings.cameras if "cameras" in given else (),
+                      input_transport=settings.input_transport if "input_transport" in given else None,
+                      ignored=tuple(sorted(ignored)))
 
 
 def _flatten(parameters: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -15,7 +15,7 @@ import yaml
 from caustic_ros.errors import ConfigError
 from caustic_ros.nodes.dds_profile import OVERRIDE_ENV_VAR, apply_fastdds_profile, shipped_profile_path
 from caustic_ros.nodes.frame_stats import LEVEL_OK, LEVEL_STALE, LEVEL_WARN, FrameStats
-from caustic_ros.nodes.mask_parameters import MASK_NODE_PARAMETERS, default_values, validate_mask_node_values
+from caustic_ros.pipeline.mask_parameters import MASK_NODE_PARAMETERS, default_values, validate_mask_node_values
 from caustic_ros.nodes.message_yaml import message_to_yaml
 
 REPO = Path(__file__).resolve().parents[2]
