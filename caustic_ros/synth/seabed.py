@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -135,21 +136,29 @@ class _Canvas:
         self.roughness = periodic_noise(n, rng, wavelength_px=0.03 / self.texel, exponent=5.0)
         self.mottle = periodic_noise(n, rng, wavelength_px=0.02 / self.texel, exponent=3.0)
 
-    def window(self, x_m: float, y_m: float, radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                                         np.ndarray]:
-        """Wrapped row/column indices around a point and the metric offsets of their cells."""
+    def window(self, x_m: float, y_m: float, radius_m: float) -> tuple[Any, np.ndarray, np.ndarray]:
+        """Index of the cells around a point (wrapped at the tile edges) and their metric offsets.
+
+        The index is a pair of slices (a view) where the window lies inside the tile, and
+        an ``np.ix_`` pair where it wraps.
+        """
         cx, cy = x_m / self.texel, y_m / self.texel
         r = int(np.ceil(radius_m / self.texel)) + 1
-        cols = np.arange(int(cx) - r, int(cx) + r + 1)
-        rows = np.arange(int(cy) - r, int(cy) + r + 1)
+        c0, r0 = int(cx) - r, int(cy) - r
+        cols = np.arange(c0, c0 + 2 * r + 1)
+        rows = np.arange(r0, r0 + 2 * r + 1)
         dx = ((cols + 0.5) - cx) * self.texel
         dy = ((rows + 0.5) - cy) * self.texel
-        return rows % self.n, cols % self.n, dx[None, :], dy[:, None]
+        if 0 <= c0 and c0 + 2 * r + 1 <= self.n and 0 <= r0 and r0 + 2 * r + 1 <= self.n:
+            index: Any = (slice(r0, r0 + 2 * r + 1), slice(c0, c0 + 2 * r + 1))
+        else:
+            index = np.ix_(rows % self.n, cols % self.n)
+        return index, dx[None, :].astype(np.float32), dy[:, None].astype(np.float32)
 
     def stamp_stone(self, rng: np.random.Generator, *, x_m: float, y_m: float, radius_m: float, elongation: float,
                     height_ratio: float, colour: np.ndarray, bright: bool = False, roughness: float = 0.05) -> None:
         """Add an ellipsoidal stone resting on (partly buried in) the current surface."""
-        rows, cols, dx, dy = self.window(x_m, y_m, radius_m * max(elongation, 1.0))
+        index, dx, dy = self.window(x_m, y_m, radius_m * max(elongation, 1.0))
         angle = rng.uniform(0, np.pi)
         u = dx * np.cos(angle) + dy * np.sin(angle)
         v = -dx * np.sin(angle) + dy * np.cos(angle)
@@ -158,9 +167,8 @@ class _Canvas:
         inside = r2 < 1.0
         if not inside.any():
             return
-        index = np.ix_(rows, cols)
         ground = self.height[index]
-        base = float(np.median(ground[inside]))
+        base = float(ground[inside].mean())
         bump = 1.0 + roughness * self.roughness[index]
         cap = height_ratio * radius_m * np.sqrt(np.clip(1.0 - r2, 0.0, 1.0)) * bump
         top = base + cap - 0.15 * height_ratio * radius_m
@@ -178,7 +186,7 @@ class _Canvas:
 
     def stamp_shell(self, rng: np.random.Generator, *, x_m: float, y_m: float, radius_m: float) -> None:
         """Add a bivalve shell: a ribbed fan, slightly domed, bright."""
-        rows, cols, dx, dy = self.window(x_m, y_m, radius_m)
+        index, dx, dy = self.window(x_m, y_m, radius_m)
         heading = rng.uniform(-np.pi, np.pi)
         # The fan's hinge sits at the window centre; ribs radiate within +-70 degrees.
         distance = np.hypot(dx, dy)
@@ -187,7 +195,6 @@ class _Canvas:
         inside = (np.abs(bearing) < np.deg2rad(70)) & (distance < outline)
         if not inside.any():
             return
-        index = np.ix_(rows, cols)
         ribs = 0.88 + 0.12 * np.cos(bearing * 16.0)
         ground = self.height[index]
         top = ground + 0.25 * radius_m * np.sqrt(np.clip(1 - (distance / np.maximum(outline, 1e-6)) ** 2, 0, 1))
@@ -202,13 +209,12 @@ class _Canvas:
 
     def stamp_target(self, rng: np.random.Generator, *, x_m: float, y_m: float, side_m: float) -> None:
         """Add a ground-control target: a flat square plate, 2 x 2 checker with a central disc."""
-        rows, cols, dx, dy = self.window(x_m, y_m, side_m * 0.75)
+        index, dx, dy = self.window(x_m, y_m, side_m * 0.75)
         angle = rng.uniform(0, np.pi / 2)
         u = dx * np.cos(angle) + dy * np.sin(angle)
         v = -dx * np.sin(angle) + dy * np.cos(angle)
         half = side_m / 2
         inside = (np.abs(u) < half) & (np.abs(v) < half)
-        index = np.ix_(rows, cols)
         white = (u * v > 0) ^ (np.hypot(u, v) < side_m * 0.12)
         ground = self.height[index]
         self.height[index] = np.where(inside, float(np.median(ground[inside])) + 0.006, ground)
@@ -351,14 +357,20 @@ def _family_seagrass(canvas: _Canvas, rng: np.random.Generator) -> None:
     ys = rng.uniform(0, n, count)
     keep = meadow[ys.astype(int) % n, xs.astype(int) % n] > cover
     for x, y in zip(xs[keep], ys[keep], strict=True):
+        # A blade is a gently curving ribbon of a few segments, bent along the current.
         length = rng.uniform(0.08, 0.25) / canvas.texel
         angle = flow + rng.normal(0, 0.35)
-        x1 = x + length * np.cos(angle) + pad
-        y1 = y + length * np.sin(angle) + pad
+        bend = rng.normal(0, 0.25)
+        points = [(x + pad, y + pad)]
+        for _ in range(4):
+            angle += bend
+            px, py = points[-1]
+            points.append((px + 0.25 * length * np.cos(angle), py + 0.25 * length * np.sin(angle)))
+        polyline = np.round(np.array(points)).astype(np.int32).reshape(-1, 1, 2)
         width = max(1, int(round(rng.uniform(0.004, 0.009) / canvas.texel)))
         tone = float(rng.uniform(0.5, 1.0))
-        cv2.line(blades, (int(x + pad), int(y + pad)), (int(x1), int(y1)), 1.0, width, cv2.LINE_AA)
-        cv2.line(shade, (int(x + pad), int(y + pad)), (int(x1), int(y1)), tone, width, cv2.LINE_AA)
+        cv2.polylines(blades, [polyline], False, 1.0, width, cv2.LINE_AA)
+        cv2.polylines(shade, [polyline], False, tone, width, cv2.LINE_AA)
     # Fold the padding back so blades that cross the tile edge continue on the other side.
     for image in (blades, shade):
         image[pad:2 * pad, :] = np.maximum(image[pad:2 * pad, :], image[-pad:, :])
@@ -369,6 +381,9 @@ def _family_seagrass(canvas: _Canvas, rng: np.random.Generator) -> None:
     tone = shade[pad:-pad, pad:-pad][..., None]
     green = np.array([0.04, 0.15, 0.10], np.float32) * rng.uniform(0.8, 1.3, 3).astype(np.float32)
     leaf = green * (0.6 + 0.6 * tone)
+    # Under a dense canopy the sand is shaded and covered in detritus.
+    undercoat = np.clip((meadow - cover) * 1.5, 0.0, 0.6)[..., None]
+    canvas.albedo[:] = canvas.albedo * (1 - undercoat) + np.float32(0.4) * green * undercoat
     canvas.albedo[:] = canvas.albedo * (1 - coverage) + leaf * coverage
     # Blades lie flat-ish and sway: a low, smooth mound rather than a cliff per blade.
     canvas.height += (0.01 * cv2.GaussianBlur(coverage[..., 0], (0, 0), 3.0)).astype(np.float32)
