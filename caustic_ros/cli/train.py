@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             msg = f"{path} exists; pass --overwrite to replace it"
             raise ConfigError(msg)
     config = TrainConfig(architecture=args.arch, epochs=args.epochs, learning_rate=args.lr,
-                         batch_size=args.batch_size, lr_drop_epoch=max(1, round(args.epochs * 2 / 3)),
+                         batch_size=args.batch_size,
                          patch_size=args.patch_size, samples_per_epoch=args.samples_per_epoch,
                          budget_minutes=args.budget_minutes, dice_weight=args.dice,
                          validate_every=args.validate_every, seed=args.seed, threads=args.threads,

@@ -27,7 +27,11 @@ from caustic_ros.train.data import ImagePool, PatchBatch, random_batch, validati
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    """Hyper-parameters; the defaults are the paper's recipe."""
+    """Hyper-parameters; the defaults are the paper's recipe.
+
+    ``lr_drop_fraction`` is when the learning rate drops to a tenth, as a share of the
+    training (the paper: after epoch 20 of 30); with a budget, a share of the budget.
+    """
 
     architecture: str = "causticnet"
     epochs: int = 30
@@ -35,7 +39,7 @@ class TrainConfig:
     momentum: float = 0.9
     weight_decay: float = 5e-4
     batch_size: int = 60
-    lr_drop_epoch: int = 20
+    lr_drop_fraction: float = 2.0 / 3.0
     patch_size: int = 128
     samples_per_epoch: int = 10_000
     budget_minutes: float | None = None
@@ -58,6 +62,7 @@ class TrainConfig:
             (self.dice_weight >= 0, f"dice weight must be >= 0, got {self.dice_weight}"),
             (self.validate_every >= 1, "validate-every must be >= 1"),
             (self.threads >= 0, f"threads must be >= 0, got {self.threads}"),
+            (0.0 < self.lr_drop_fraction <= 1.0, "the lr drop must come within training (fraction in (0, 1])"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -207,7 +212,7 @@ def train(config: TrainConfig, training: ImagePool | Sequence[LabelledImage],
         raise DatasetError(msg)
     per_epoch = config.iterations_per_epoch
     total_iterations = config.epochs * per_epoch
-    drop_fraction = config.lr_drop_epoch / config.epochs
+    drop_fraction = config.lr_drop_fraction
     budget_s = config.budget_minutes * 60.0 if config.budget_minutes else math.inf
     history: list[LogEntry] = []
     start = time.perf_counter()

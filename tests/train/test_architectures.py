@@ -1,0 +1,65 @@
+"""Every architecture builds, runs any size it declares, and returns logits the loss reads."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from caustic_ros.errors import ConfigError
+from caustic_ros.train.architectures import (
+    ARCHITECTURES,
+    DEFAULT_ARCHITECTURE,
+    architecture_info,
+    build_model,
+    caustic_logit,
+)
+from caustic_ros.train.flops import torch_flops
+
+RESNET_BASED = tuple(name for name in ARCHITECTURES if "resnet" in name)
+LIGHT = tuple(name for name in ARCHITECTURES if name not in RESNET_BASED)
+
+
+def _forward(name: str, height: int, width: int) -> torch.Tensor:
+    torch.manual_seed(0)
+    model = build_model(name).eval()
+    with torch.no_grad():
+        return model(torch.rand(1, 3, height, width))
+
+
+@pytest.mark.parametrize("name", LIGHT)
+def test_light_architectures_return_one_logit_per_pixel(name: str) -> None:
+    output = _forward(name, 64, 64)
+    assert output.shape == (1, 1, 64, 64)
+    assert torch.isfinite(output).all()
+    assert architecture_info(name).output == "probability"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", RESNET_BASED)
+def test_torchvision_architectures_return_two_class_logits(name: str) -> None:
+    output = _forward(name, 64, 64)
+    assert output.shape == (1, 2, 64, 64)
+    assert caustic_logit(output).shape == (1, 1, 64, 64)
+    assert architecture_info(name).output == "logits2"
+
+
+def test_causticnet_is_the_default_and_takes_sizes_of_no_particular_multiple() -> None:
+    assert DEFAULT_ARCHITECTURE == "causticnet"
+    assert architecture_info("causticnet").size_multiple == 1
+    assert _forward("causticnet", 37, 53).shape == (1, 1, 37, 53)
+
+
+def test_causticnet_stays_within_its_real_time_flop_budget() -> None:
+    # 640x480 must run in about 20 ms on two cores: well under a GFLOP.
+    flops = torch_flops(build_model("causticnet"), 480, 640)
+    assert 0.2e9 < flops.flops < 0.6e9
+
+
+def test_caustic_logit_of_two_classes_is_their_difference() -> None:
+    logits = torch.tensor([[[[1.0]], [[3.5]]]])
+    assert caustic_logit(logits).item() == pytest.approx(2.5)
+
+
+def test_unknown_architectures_are_config_errors() -> None:
+    with pytest.raises(ConfigError, match="causticnet"):
+        build_model("resnet9000")

@@ -1,0 +1,103 @@
+"""Exported ONNX files match torch and load in the package's own segmenter."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from caustic_ros.core.model_contract import ModelContract
+from caustic_ros.core.segmentation import OnnxSegmenter
+from caustic_ros.errors import ModelError
+from caustic_ros.train.architectures import architecture_info, build_model
+from caustic_ros.train.export import export_onnx, read_training_metadata
+from caustic_ros.train.flops import onnx_flops, torch_flops
+
+
+def _trained_looking(name: str) -> torch.nn.Module:
+    torch.manual_seed(3)
+    model = build_model(name)
+    # Non-trivial batch-norm statistics, so that the export has to carry them.
+    model.train()
+    with torch.no_grad():
+        for _ in range(2):
+            model(torch.rand(4, 3, 64, 64))
+    return model.eval()
+
+
+@pytest.mark.parametrize("name", ["causticnet", "segnet"])
+def test_onnxruntime_matches_torch_at_two_sizes(tmp_path: Path, name: str) -> None:
+    model = _trained_looking(name)
+    path = export_onnx(model, tmp_path / f"{name}.onnx", contract=architecture_info(name).contract(),
+                       metadata={"seed": 3})
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["image"]
+    assert [o.name for o in session.get_outputs()] == ["probability"]
+    sizes = [(64, 96), (96, 64)] if name == "segnet" else [(48, 80), (101, 67)]
+    for height, width in sizes:
+        image = torch.rand(2, 3, height, width)
+        with torch.no_grad():
+            expected = torch.sigmoid(model(image)).numpy()
+        actual = session.run(None, {"image": image.numpy()})[0]
+        assert actual.shape == (2, 1, height, width)
+        assert np.abs(actual - expected).max() < 1e-4
+
+
+def test_the_package_segmenter_returns_the_exported_probabilities(tmp_path: Path) -> None:
+    model = _trained_looking("causticnet")
+    path = export_onnx(model, tmp_path / "m.onnx", contract=architecture_info("causticnet").contract(),
+                       metadata={"architecture": "causticnet", "dataset": "toy", "epochs": 1})
+    segmenter = OnnxSegmenter(path, threads=1)
+    assert segmenter.contract == architecture_info("causticnet").contract()
+    bgr = np.random.default_rng(0).integers(0, 256, (45, 70, 3), dtype=np.uint8)
+    rgb = torch.from_numpy(np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1))).float()[None] / 255.0
+    with torch.no_grad():
+        expected = torch.sigmoid(model(rgb))[0, 0].numpy()
+    assert np.abs(segmenter.probability(bgr) - expected).max() < 1e-4
+    assert read_training_metadata(path) == {"architecture": "causticnet", "dataset": "toy", "epochs": "1"}
+
+
+@pytest.mark.slow
+def test_torchvision_models_export_two_class_logits(tmp_path: Path) -> None:
+    model = build_model("fcn_resnet50").eval()
+    path = export_onnx(model, tmp_path / "fcn.onnx", contract=architecture_info("fcn_resnet50").contract(),
+                       sample_size=(64, 64))
+    proto = onnx.load(str(path))
+    assert proto.graph.output[0].name == "logits2"
+    metadata = {p.key: p.value for p in proto.metadata_props}
+    assert metadata["caustic_ros.output"] == "logits2"
+    bgr = np.random.default_rng(1).integers(0, 256, (64, 80, 3), dtype=np.uint8)
+    rgb = torch.from_numpy(np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1))).float()[None] / 255.0
+    with torch.no_grad():
+        expected = torch.softmax(model(rgb), dim=1)[0, 1].numpy()
+    assert np.abs(OnnxSegmenter(path, threads=1).probability(bgr) - expected).max() < 1e-4
+
+
+def test_a_contract_that_does_not_fit_the_network_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ModelError, match="does not fit"):
+        export_onnx(build_model("causticnet"), tmp_path / "bad.onnx", contract=ModelContract(output="logits2"))
+    assert not list(tmp_path.iterdir())
+
+
+def test_onnx_and_torch_flop_counts_agree(tmp_path: Path) -> None:
+    model = build_model("causticnet").eval()
+    path = export_onnx(model, tmp_path / "m.onnx", contract=architecture_info("causticnet").contract())
+    counted = onnx_flops(path, 120, 160)
+    assert counted.flops == torch_flops(model, 120, 160).flops
+    assert counted.gflops == pytest.approx(counted.flops / 1e9)
+    # Convolutions scale with the pixel count.
+    assert onnx_flops(path, 240, 320).flops == pytest.approx(4 * counted.flops, rel=0.02)
+
+
+def test_the_mask_of_an_exported_model_has_the_image_size(tmp_path: Path) -> None:
+    path = export_onnx(_trained_looking("causticnet"), tmp_path / "m.onnx",
+                       contract=architecture_info("causticnet").contract())
+    image = cv2.cvtColor(np.full((31, 47), 128, np.uint8), cv2.COLOR_GRAY2BGR)
+    probability = OnnxSegmenter(path).probability(image)
+    assert probability.shape == (31, 47) and probability.dtype == np.float32
+    assert ((probability >= 0) & (probability <= 1)).all()

@@ -1,0 +1,61 @@
+"""A few training steps on a toy R-CAUSTIC folder lower the loss and export a usable model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from caustic_ros.core.segmentation import OnnxSegmenter
+from caustic_ros.datasets.rcaustic import find_samples, load_sample
+from caustic_ros.errors import ConfigError
+from caustic_ros.train.architectures import architecture_info
+from caustic_ros.train.augment import AugmentConfig
+from caustic_ros.train.data import split_samples
+from caustic_ros.train.export import export_onnx
+from caustic_ros.train.trainer import TrainConfig, train
+
+TINY = dict(epochs=2, batch_size=8, samples_per_epoch=120, patch_size=64, validate_every=15,
+            validation_patches=16, threads=1, seed=1)
+
+
+def test_training_lowers_the_loss_and_exports_a_model_the_segmenter_runs(toy_dataset: Path, tmp_path: Path) -> None:
+    split = split_samples(find_samples(toy_dataset), validation_fraction=0.2, seed=1)
+    assert len(split.validation) == 1 and len(split.train) == 5
+    train_images = [load_sample(s) for s in split.train]
+    val_images = [load_sample(s) for s in split.validation]
+    result = train(TrainConfig(**TINY), train_images, val_images, augment=AugmentConfig.none())
+    losses = [entry.train_loss for entry in result.history]
+    assert result.iterations == 30 and len(result.history) == 2
+    assert losses[-1] < losses[0]
+    assert result.history[-1].learning_rate == pytest.approx(0.001)
+    path = export_onnx(result.model, tmp_path / "m.onnx", contract=architecture_info("causticnet").contract())
+    probability = OnnxSegmenter(path, threads=1).probability(val_images[0].image)
+    assert probability.shape == val_images[0].mask.shape
+
+
+def test_the_same_seed_trains_the_same_weights(toy_dataset: Path) -> None:
+    images = [load_sample(s) for s in find_samples(toy_dataset)]
+    config = TrainConfig(**{**TINY, "epochs": 1, "samples_per_epoch": 24, "validate_every": 100})
+    first = train(config, images[:4], images[4:])
+    second = train(config, images[:4], images[4:])
+    for a, b in zip(first.model.state_dict().values(), second.model.state_dict().values()):
+        assert np.array_equal(a.numpy(), b.numpy())
+
+
+def test_a_time_budget_stops_training_early(toy_dataset: Path) -> None:
+    images = [load_sample(s) for s in find_samples(toy_dataset)]
+    config = TrainConfig(**{**TINY, "epochs": 1000, "budget_minutes": 0.05})
+    result = train(config, images[:4], images[4:])
+    assert result.stopped_by_budget
+    assert 0 < result.iterations < 1000 * config.iterations_per_epoch
+    assert result.history[-1].learning_rate == pytest.approx(0.001)
+
+
+def test_out_of_range_hyper_parameters_are_config_errors(toy_dataset: Path) -> None:
+    images = [load_sample(s) for s in find_samples(toy_dataset)]
+    with pytest.raises(ConfigError, match="batch size"):
+        train(TrainConfig(batch_size=1), images, images)
+    with pytest.raises(ConfigError, match="cuda|device"):
+        train(TrainConfig(device="tpu"), images, images)
