@@ -26,11 +26,14 @@ import numpy as np
 from caustic_ros.core.color_transfer import transfer_color_lab
 from caustic_ros.errors import ImageEncodingError
 
-#: Threshold on the 0..255 scaled difference. Chosen by inspecting the synthetic scenes:
-#: it keeps the bright lines and their coloured fringes and leaves the dark cells out;
-#: the scaled difference of a typical frame peaks on the brightest focus, so 45 (18 % of
-#: the range) marks everything brightened by roughly a third or more of the mean light.
-CAUSTIC_MASK_THRESHOLD = 45
+#: Threshold on the 0..255 scaled difference. Chosen by inspecting the synthetic scenes
+#: and checking against the true irradiance: at 40, nine in ten mask pixels are lit by
+#: at least 1.26x the calm-surface light (or are a coloured fringe next to such light),
+#: nine in ten pixels outside receive at most the calm light (the dark cells), and the
+#: masks cover 13-29 % of a frame (mean 21 %) over all families and depths. Higher
+#: thresholds drop the fainter lines and their fringes; lower ones let the blur of the
+#: pre-filter spill into the dark cells.
+CAUSTIC_MASK_THRESHOLD = 40
 #: Gaussian pre-filter kernel size in pixels (the paper's range is 3..7).
 PREFILTER_KERNEL_PX = 5
 #: Smallest difference range (grey levels) that counts as caustics rather than noise.
