@@ -23,7 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from caustic_ros.errors import ConfigError
+from caustic_ros.errors import ConfigError, ImageEncodingError
 from caustic_ros.io.bag_writer import BagWriter, check_output_path
 from caustic_ros.synth.camera import CameraModel, StereoRig, Trajectory
 from caustic_ros.synth.render import render_frame, safe_altitude
@@ -89,7 +89,7 @@ def _compressed_message(typestore: Any, header: Any, image: np.ndarray, quality:
     ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:  # pragma: no cover - OpenCV encodes any uint8 BGR image
         msg = "JPEG encoding failed"
-        raise ConfigError(msg)
+        raise ImageEncodingError(msg)
     return typestore.types["sensor_msgs/msg/CompressedImage"](header=header, format="jpeg",
                                                               data=encoded.reshape(-1))
 

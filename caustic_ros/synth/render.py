@@ -20,7 +20,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from caustic_ros.errors import GeometryError
+from caustic_ros.errors import GeometryError, ImageEncodingError
 from caustic_ros.synth.camera import CameraModel, camera_pose, pixel_rays
 from caustic_ros.synth.caustics import CausticField, caustic_field
 from caustic_ros.synth.ground_truth import caustic_ground_truth
@@ -173,7 +173,7 @@ def _jpeg_round_trip(image: np.ndarray, quality: int) -> np.ndarray:
     ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:  # pragma: no cover - OpenCV encodes any uint8 BGR image
         msg = "JPEG encoding failed"
-        raise GeometryError(msg)
+        raise ImageEncodingError(msg)
     return cv2.imdecode(encoded, cv2.IMREAD_COLOR)
 
 

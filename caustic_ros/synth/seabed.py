@@ -439,6 +439,6 @@ def build_seabed(spec: SeabedSpec) -> Seabed:
     grain = periodic_noise(detail_size, rng, wavelength_px=6.0, exponent=1.5)
     grain_strength = {"sand_ripples": 0.10, "pebbles": 0.12, "seagrass": 0.10}.get(spec.family, 0.15)
     detail = np.clip(1.0 + grain_strength * grain, 0.5, 1.5).astype(np.float32)
-    return Seabed(height_m=canvas.height, albedo=canvas.albedo, normal=_normals_from_height(canvas.height, spec.texel_m),
-                  bright_object=canvas.bright, detail=detail, texel_m=spec.texel_m,
-                  detail_texel_m=spec.texel_m / 3.0, family=spec.family)
+    normal = _normals_from_height(canvas.height, spec.texel_m)
+    return Seabed(height_m=canvas.height, albedo=canvas.albedo, normal=normal, bright_object=canvas.bright,
+                  detail=detail, texel_m=spec.texel_m, detail_texel_m=spec.texel_m / 3.0, family=spec.family)

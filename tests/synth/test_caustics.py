@@ -7,6 +7,7 @@ import pytest
 
 from caustic_ros.errors import ConfigError
 from caustic_ros.synth.caustics import (
+    CausticField,
     SunDirection,
     calm_refracted_direction,
     caustic_field,
@@ -20,30 +21,30 @@ WAVES = WaveConfig(peak_wavelength_m=0.3, capillary_cutoff_m=0.1, slope_scale=0.
 
 
 @pytest.fixture(scope="module")
-def field():  # noqa: ANN201 - a CausticField
+def field() -> CausticField:
     return caustic_field(surface_at(WAVES, 1.0), SunDirection(50.0, 30.0), (0.5, 1.0, 3.0), bins=256)
 
 
-def test_irradiance_has_mean_one_over_the_periodic_tile_in_every_channel_and_depth(field) -> None:  # noqa: ANN001
+def test_irradiance_has_mean_one_over_the_periodic_tile_in_every_channel_and_depth(field: CausticField) -> None:
     means = field.tiles.mean(axis=(1, 2), dtype=np.float64)
     np.testing.assert_allclose(means, 1.0, atol=1e-4)
     assert field.tiles.min() >= -1e-4
 
 
-def test_waves_focus_sunlight_into_bright_lines_and_dark_cells(field) -> None:  # noqa: ANN001
+def test_waves_focus_sunlight_into_bright_lines_and_dark_cells(field: CausticField) -> None:
     green = field.tiles[1, :, :, 1]
     assert green.max() > 3.0
     assert np.mean(green < 0.7) > 0.2
     assert np.mean(green > 1.5) < 0.3
 
 
-def test_deep_caustics_are_softer_than_shallow_ones(field) -> None:  # noqa: ANN001
+def test_deep_caustics_are_softer_than_shallow_ones(field: CausticField) -> None:
     shallow, deep = field.tiles[0, :, :, 1], field.tiles[2, :, :, 1]
     assert np.abs(np.diff(deep, axis=1)).mean() < np.abs(np.diff(shallow, axis=1)).mean()
     assert sun_disc_sigma(3.0, 0.002, 0.0) == pytest.approx(6 * sun_disc_sigma(0.5, 0.002, 0.0))
 
 
-def test_dispersion_separates_the_red_and_blue_networks_along_the_sun_azimuth(field) -> None:  # noqa: ANN001
+def test_dispersion_separates_the_red_and_blue_networks_along_the_sun_azimuth(field: CausticField) -> None:
     blue, red = field.tiles[2, :, :, 0], field.tiles[2, :, :, 2]
     assert not np.allclose(blue, red, atol=0.05)
     # Blue bends more, so it lands closer under the sun than red: find the shift by FFT cross-correlation.

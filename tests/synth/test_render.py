@@ -8,13 +8,13 @@ import pytest
 from caustic_ros.errors import GeometryError
 from caustic_ros.synth.camera import CameraModel
 from caustic_ros.synth.render import nominal_pose, render_frame
-from caustic_ros.synth.scene import sample_scene_config
+from caustic_ros.synth.scene import SceneConfig, sample_scene_config
 from caustic_ros.synth.seabed import SCENE_FAMILIES
 
 CAMERA = CameraModel.from_fov(160, 120)
 
 
-def _config(family: str, seed: int = 0):  # noqa: ANN202 - a SceneConfig
+def _config(family: str, seed: int = 0) -> SceneConfig:
     return sample_scene_config(family, np.random.default_rng(seed), seabed_texels=256)
 
 
