@@ -297,6 +297,14 @@ def _add_bright_things(canvas: _Canvas, rng: np.random.Generator, *, stones: int
         canvas.stamp_target(rng, x_m=x, y_m=y, side_m=float(rng.uniform(0.12, 0.25)))
 
 
+def _add_scattered_bright_things(canvas: _Canvas, rng: np.random.Generator, *, targets: bool) -> None:
+    """A few white stones and shells (and maybe a survey target), as on most real seabeds:
+    every family then shows bright non-caustic objects, not just ``mixed_bright``."""
+    area = max((canvas.n * canvas.texel) ** 2, 0.5)
+    _add_bright_things(canvas, rng, stones=int(rng.integers(0, 4) * area), shells=int(rng.integers(1, 4) * area),
+                       targets=int(targets and rng.random() < 0.5))
+
+
 def _family_sand_ripples(canvas: _Canvas, rng: np.random.Generator) -> None:
     _sand_base(canvas, rng, variation=0.1)
     _add_ripples(canvas, rng)
@@ -387,6 +395,7 @@ def _family_seagrass(canvas: _Canvas, rng: np.random.Generator) -> None:
     canvas.albedo[:] = canvas.albedo * (1 - coverage) + leaf * coverage
     # Blades lie flat-ish and sway: a low, smooth mound rather than a cliff per blade.
     canvas.height += (0.01 * cv2.GaussianBlur(coverage[..., 0], (0, 0), 3.0)).astype(np.float32)
+    _add_scattered_bright_things(canvas, rng, targets=False)
 
 
 def _family_boulders(canvas: _Canvas, rng: np.random.Generator) -> None:
@@ -402,6 +411,7 @@ def _family_boulders(canvas: _Canvas, rng: np.random.Generator) -> None:
     rough = periodic_noise(canvas.n, rng, wavelength_px=0.05 / canvas.texel, exponent=4.5)
     canvas.height += (0.004 * rough).astype(np.float32)
     _add_algae_film(canvas, rng, amount=rng.uniform(0.2, 0.5))
+    _add_scattered_bright_things(canvas, rng, targets=True)
 
 
 def _family_mixed_bright(canvas: _Canvas, rng: np.random.Generator) -> None:
