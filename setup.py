@@ -21,7 +21,7 @@ setup(
     # requirements files in a venv; nothing here pulls them in.
     install_requires=["setuptools"],
     extras_require={
-        "train": ["torch", "torchvision"],
+        "train": ["torch", "torchvision", "onnx"],
         "eval": ["matplotlib"],
     },
     zip_safe=False,

@@ -104,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
         pool = ImagePool(split.train, capacity=args.pool_size, max_side=args.max_side, rng=rng)
         validation_images.extend(load_limited(s, args.max_side) for s in split.validation)
         described.append(f"{len(split.train)} images from {', '.join(str(r) for r in args.data)}")
+    synthetic_families: tuple[str, ...] = ()
     if args.synthetic:
         from caustic_ros.synth.seabed import SCENE_FAMILIES
 
@@ -118,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         validation_images.extend(render_synthetic_images(families, val_count, size=size, seed=args.seed + 10_007,
                                                          frames_per_scene=1))
         described.append(f"{args.synthetic_frames} synthetic {size[0]}x{size[1]} frames ({', '.join(families)})")
+        synthetic_families = tuple(families)
     if pool is not None:
         pool.extra = tuple(training_images)
     training = pool if pool is not None else training_images
@@ -140,6 +142,9 @@ def run(args: argparse.Namespace) -> int:
         "recipe": f"SGD lr {config.learning_rate} momentum {config.momentum} wd {config.weight_decay} "
                   f"batch {config.batch_size} patch {config.patch_size} dice {config.dice_weight}",
     }
+    if synthetic_families:
+        # caustic-ros eval scores the families a model has not seen (caustic_ros.train.families).
+        metadata["families"] = ",".join(synthetic_families)
     export_onnx(result.model, output, contract=info.contract(), metadata=metadata)
     flops = torch_flops(result.model, 480, 640).flops
     write_model_card(card, model_file=output.name, config=config, result=result, data_description=data_description,

@@ -1,0 +1,134 @@
+"""``caustic-ros eval``: segmentation quality on held-out synthetic scenes (paper Table 1 metrics).
+
+Scenes are rendered from seeds of their own (``--seed``) in families the model was not
+trained on (read from the model's metadata, ``caustic_ros.train_families``), so the
+numbers measure generalisation to unseen seabeds, not memory of the training set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+#: Metadata key under which ``caustic-ros train`` records the synthetic families it used.
+TRAIN_FAMILIES_KEY = "caustic_ros.train.families"
+#: Seeds of evaluation scenes start here, far from any training seed.
+EVAL_SEED_BASE = 10_000_000
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("eval", help="caustic F1, non-caustic F1, accuracy on held-out synthetic scenes")
+    parser.add_argument("--model", default="", help="ONNX model (default: the shipped one)")
+    parser.add_argument("--families", default="", help="comma-separated scene families "
+                        "(default: those the model was not trained on)")
+    parser.add_argument("--frames", type=int, default=12, help="frames per family")
+    parser.add_argument("--size", default="640x480", help="frame size WxH")
+    parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
+    parser.add_argument("--threshold", type=float, default=0.5, help="probability threshold of the model")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--sliding-window", action="store_true", help="also score the paper's sliding window")
+    parser.add_argument("--examples", type=Path, default=None, help="write image | truth | prediction PNGs here")
+    parser.add_argument("--json", type=Path, default=None, help="also write the scores here")
+    parser.set_defaults(func=run)
+
+
+def held_out_families(metadata: dict[str, str], families: tuple[str, ...]) -> tuple[str, ...]:
+    trained = {f for f in metadata.get(TRAIN_FAMILIES_KEY, "").split(",") if f}
+    return tuple(f for f in families if f not in trained)
+
+
+def render_eval_frames(family: str, count: int, width: int, height: int, seed: int):
+    """Yield ``count`` frames of ``family``, deterministic in ``seed``."""
+    import numpy as np
+
+    from caustic_ros.synth.camera import CameraModel
+    from caustic_ros.synth.render import render_frame
+    from caustic_ros.synth.scene import sample_scene_config
+    from caustic_ros.synth.seabed import SCENE_FAMILIES
+
+    family_index = SCENE_FAMILIES.index(family)
+    for i in range(count):
+        rng = np.random.default_rng([seed, family_index, i])
+        config = sample_scene_config(family, rng)
+        camera = CameraModel.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(60.0, 90.0)))
+        jpeg = int(rng.integers(75, 96)) if rng.random() < 0.7 else None
+        yield render_frame(config, time_s=float(rng.uniform(0.0, 20.0)), camera=camera,
+                           seed=int(rng.integers(0, 2**31 - 1)), jpeg_quality=jpeg)
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+
+    from caustic_ros.cli.bench import parse_sizes
+    from caustic_ros.core.metrics import ConfusionCounts
+    from caustic_ros.core.segmentation import OnnxSegmenter, ThresholdSegmenter, mask_from_probability
+    from caustic_ros.core.visualize import contact_sheet, overlay_mask
+    from caustic_ros.errors import ConfigError
+    from caustic_ros.synth.seabed import SCENE_FAMILIES
+
+    ((width, height),) = parse_sizes(args.size)
+    model = OnnxSegmenter(args.model or None, threads=args.threads)
+    methods = {"model": model, "threshold": ThresholdSegmenter()}
+    if args.sliding_window:
+        methods["model-sliding"] = OnnxSegmenter(args.model or None, threads=args.threads, sliding_window=True)
+    if args.families:
+        families = tuple(f.strip() for f in args.families.split(",") if f.strip())
+        unknown = [f for f in families if f not in SCENE_FAMILIES]
+        if unknown:
+            raise ConfigError(f"unknown scene families {unknown}; known: {', '.join(SCENE_FAMILIES)}")
+    else:
+        families = held_out_families(model.metadata, SCENE_FAMILIES)
+        if not families:
+            raise ConfigError("the model was trained on every scene family; name --families to evaluate")
+    trained = model.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
+    print(f"model {model.path.name}; trained on: {trained}")
+    print(f"evaluating on: {', '.join(families)} ({args.frames} frames each, {width}x{height}, seed {args.seed})")
+
+    totals = {name: ConfusionCounts() for name in methods}
+    per_family: dict[str, dict[str, ConfusionCounts]] = {}
+    example_rows = []
+    for family in families:
+        per_family[family] = {name: ConfusionCounts() for name in methods}
+        for index, frame in enumerate(render_eval_frames(family, args.frames, width, height, args.seed)):
+            bright_clean = frame.bright_object_mask & (frame.mask == 0)
+            predictions = {}
+            for name, segmenter in methods.items():
+                threshold = args.threshold if name != "threshold" else 0.5
+                predicted = mask_from_probability(segmenter.probability(frame.image), threshold)
+                predictions[name] = predicted
+                per_family[family][name].add(predicted, frame.mask, bright_clean)
+            if args.examples and index < 2:
+                example_rows.append([frame.image, frame.mask, overlay_mask(frame.image, predictions["model"]),
+                                     predictions["threshold"]])
+        for name in methods:
+            totals[name].merge(per_family[family][name])
+
+    header = f"{'families':<28} {'method':<14} {'caustic F1':>10} {'non-caustic F1':>15} {'accuracy':>9} " \
+             f"{'bright FP':>10}"
+    print(header)
+    print("-" * len(header))
+    report: dict[str, object] = {"model": str(model.path), "trained_on": trained, "families": list(families),
+                                 "frames_per_family": args.frames, "size": [width, height], "seed": args.seed,
+                                 "scores": {}}
+    for label, counts in [*((f, c) for f, c in per_family.items()), ("all held-out", totals)]:
+        for name, count in counts.items():
+            scores = count.scores()
+            bright = "-" if math.isnan(scores.bright_false_positive) else f"{100 * scores.bright_false_positive:.1f} %"
+            print(f"{label:<28} {name:<14} {100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% "
+                  f"{100 * scores.accuracy:>8.2f}% {bright:>10}")
+            report["scores"].setdefault(label, {})[name] = scores.__dict__
+    overall = totals["model"].scores()
+    print(f"targets: caustic F1 >= 90 % (got {100 * overall.caustic_f1:.2f} %), non-caustic F1 >= 97 % "
+          f"(got {100 * overall.non_caustic_f1:.2f} %), bright objects flagged <= 5 % "
+          f"(got {100 * overall.bright_false_positive:.1f} %, threshold baseline "
+          f"{100 * totals['threshold'].scores().bright_false_positive:.1f} %)")
+    if args.examples:
+        args.examples.mkdir(parents=True, exist_ok=True)
+        sheet = contact_sheet(example_rows, titles=["image", "ground truth", "model overlay", "threshold"])
+        cv2.imwrite(str(args.examples / "eval_examples.png"), sheet)
+        print(f"examples: {args.examples / 'eval_examples.png'}")
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2, default=float))
+    return 0
