@@ -68,12 +68,12 @@ def bench_image(width: int, height: int, seed: int = 0):
     """A caustic frame of the synthetic world at the size (JPEG decode cost depends on content)."""
     import numpy as np
 
-    from caustic_ros.synth.camera import CameraModel
+    from caustic_ros.synth.camera import PinholeCamera
     from caustic_ros.synth.render import render_frame
     from caustic_ros.synth.scene import sample_scene_config
 
     config = sample_scene_config("mixed_bright", np.random.default_rng(seed))
-    return render_frame(config, time_s=1.0, camera=CameraModel.from_fov(width, height), seed=seed).image
+    return render_frame(config, time_s=1.0, camera=PinholeCamera.from_fov(width, height), seed=seed).image
 
 
 def time_calls(function, frames: int) -> list[float]:

@@ -43,7 +43,7 @@ def render_eval_frames(family: str, count: int, width: int, height: int, seed: i
     """Yield ``count`` frames of ``family``, deterministic in ``seed``."""
     import numpy as np
 
-    from caustic_ros.synth.camera import CameraModel
+    from caustic_ros.synth.camera import PinholeCamera
     from caustic_ros.synth.render import render_frame
     from caustic_ros.synth.scene import sample_scene_config
     from caustic_ros.synth.seabed import SCENE_FAMILIES
@@ -52,7 +52,7 @@ def render_eval_frames(family: str, count: int, width: int, height: int, seed: i
     for i in range(count):
         rng = np.random.default_rng([seed, family_index, i])
         config = sample_scene_config(family, rng)
-        camera = CameraModel.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(60.0, 90.0)))
+        camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(60.0, 90.0)))
         jpeg = int(rng.integers(75, 96)) if rng.random() < 0.7 else None
         yield render_frame(config, time_s=float(rng.uniform(0.0, 20.0)), camera=camera,
                            seed=int(rng.integers(0, 2**31 - 1)), jpeg_quality=jpeg)

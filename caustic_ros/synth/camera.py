@@ -15,10 +15,11 @@ import cv2
 import numpy as np
 
 from caustic_ros.errors import GeometryError
+from caustic_ros.io.camera_model import CameraModel
 
 
 @dataclass(frozen=True)
-class CameraModel:
+class PinholeCamera:
     """A pinhole camera with the OpenCV radial-tangential distortion model.
 
     Attributes:
@@ -46,11 +47,25 @@ class CameraModel:
 
     @classmethod
     def from_fov(cls, width: int, height: int, *, horizontal_fov_deg: float = 70.0,
-                 distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)) -> CameraModel:
+                 distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)) -> PinholeCamera:
         """Square pixels, centred principal point, focal length from the horizontal field of view."""
         focal = (width / 2.0) / np.tan(np.deg2rad(horizontal_fov_deg) / 2.0)
         return cls(width=width, height=height, fx=float(focal), fy=float(focal), cx=(width - 1) / 2.0,
                    cy=(height - 1) / 2.0, distortion=distortion)
+
+    def to_camera_model(self, *, frame_id: str = "", tx_m: float = 0.0) -> CameraModel:
+        """The calibration a driver would publish for this camera (``sensor_msgs/CameraInfo``).
+
+        Args:
+            frame_id: the optical frame.
+            tx_m: the camera's offset along the rig's x axis (the right camera of a
+                stereo pair: the baseline); goes into ``P[0, 3] = -fx * tx_m`` as ROS does.
+        """
+        projection = np.zeros((3, 4))
+        projection[:, :3] = self.K
+        projection[0, 3] = -self.fx * tx_m
+        return CameraModel.create(self.width, self.height, self.K, self.distortion, np.eye(3), projection,
+                                  distortion_model="plumb_bob", frame_id=frame_id)
 
     @property
     def K(self) -> np.ndarray:  # noqa: N802 - the conventional name of the intrinsic matrix
@@ -59,7 +74,7 @@ class CameraModel:
 
 
 @lru_cache(maxsize=8)
-def pixel_rays(camera: CameraModel) -> np.ndarray:
+def pixel_rays(camera: PinholeCamera) -> np.ndarray:
     """``(H, W, 3) float32`` camera-frame rays ``(x, y, 1)`` through every pixel centre.
 
     The rays are undistorted (OpenCV's iterative inverse of the distortion model), so
@@ -118,8 +133,8 @@ class StereoRig:
         baseline_m: distance between the optical centres.
     """
 
-    left: CameraModel
-    right: CameraModel
+    left: PinholeCamera
+    right: PinholeCamera
     baseline_m: float = 0.12
 
     def right_pose(self, left_pose: np.ndarray) -> np.ndarray:

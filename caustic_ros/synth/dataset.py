@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from caustic_ros.errors import ConfigError
-from caustic_ros.synth.camera import CameraModel
+from caustic_ros.synth.camera import PinholeCamera
 from caustic_ros.synth.render import nominal_pose, render_frame
 from caustic_ros.synth.scene import SceneConfig, sample_scene_config
 from caustic_ros.synth.seabed import SCENE_FAMILIES
@@ -111,7 +111,7 @@ def write_image_dataset(root: Path | str, *, families: Sequence[str] = SCENE_FAM
         raise ConfigError(msg)
     directory = Path(root) / split
     _prepare_directory(directory, overwrite=overwrite)
-    camera = CameraModel.from_fov(width, height)
+    camera = PinholeCamera.from_fov(width, height)
     rng = np.random.default_rng([seed, 0xDA7A])
     scenes: dict[str, tuple[SceneConfig, int]] = {}
     records: list[DatasetRecord] = []

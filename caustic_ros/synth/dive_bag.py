@@ -25,7 +25,7 @@ import numpy as np
 
 from caustic_ros.errors import ConfigError, ImageEncodingError
 from caustic_ros.io.bag_writer import BagWriter, check_output_path
-from caustic_ros.synth.camera import CameraModel, StereoRig, Trajectory
+from caustic_ros.synth.camera import PinholeCamera, StereoRig, Trajectory
 from caustic_ros.synth.render import render_frame, safe_altitude
 from caustic_ros.synth.scene import SceneConfig, sample_scene_config
 from caustic_ros.synth.seabed import SCENE_FAMILIES
@@ -64,18 +64,15 @@ def _header(typestore: Any, stamp_ns: int, frame_id: str) -> Any:
     return typestore.types["std_msgs/msg/Header"](stamp=_stamp(typestore, stamp_ns), frame_id=frame_id)
 
 
-def camera_info_message(typestore: Any, camera: CameraModel, header: Any, *, tx_m: float = 0.0) -> Any:
+def camera_info_message(typestore: Any, camera: PinholeCamera, header: Any, *, tx_m: float = 0.0) -> Any:
     """A ``sensor_msgs/CameraInfo`` of ``camera``; ``tx_m`` is the rig offset along x (right camera: baseline)."""
-    k = camera.K
-    p = np.zeros((3, 4))
-    p[:, :3] = k
-    p[0, 3] = -camera.fx * tx_m
+    fields = camera.to_camera_model(frame_id=header.frame_id, tx_m=tx_m).to_camera_info_fields()
     roi = typestore.types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
                                                               do_rectify=False)
     return typestore.types["sensor_msgs/msg/CameraInfo"](
-        header=header, height=camera.height, width=camera.width, distortion_model="plumb_bob",
-        d=np.array(camera.distortion, np.float64), k=k.ravel().astype(np.float64),
-        r=np.eye(3).ravel(), p=p.ravel(), binning_x=0, binning_y=0, roi=roi)
+        header=header, height=fields.height, width=fields.width, distortion_model=fields.distortion_model,
+        d=np.array(fields.d, np.float64), k=np.array(fields.k, np.float64), r=np.array(fields.r, np.float64),
+        p=np.array(fields.p, np.float64), binning_x=0, binning_y=0, roi=roi)
 
 
 def _image_message(typestore: Any, header: Any, image: np.ndarray, encoding: str) -> Any:
@@ -159,7 +156,7 @@ def write_dive_bag(path: Path | str, *, seed: int = 0, frames: int = 60, rate_hz
     # Fail before the seconds of seabed building, not after.
     check_output_path(Path(path), overwrite=overwrite)
     config = dive_scene(family, seed)
-    camera = CameraModel.from_fov(width, height, horizontal_fov_deg=70.0,
+    camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=70.0,
                                   distortion=(-0.05, 0.01, 0.0, 0.0, 0.0))
     rig = StereoRig(left=camera, right=camera, baseline_m=0.12)
     rng = np.random.default_rng([seed, 0x7A1])

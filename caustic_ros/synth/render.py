@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from caustic_ros.errors import GeometryError, ImageEncodingError
-from caustic_ros.synth.camera import CameraModel, camera_pose, pixel_rays
+from caustic_ros.synth.camera import PinholeCamera, camera_pose, pixel_rays
 from caustic_ros.synth.caustics import CausticField, caustic_field
 from caustic_ros.synth.ground_truth import caustic_ground_truth
 from caustic_ros.synth.scene import SceneConfig
@@ -57,7 +57,7 @@ class SynthFrame:
     depth: np.ndarray
     pose: np.ndarray
     K: np.ndarray  # noqa: N815 - the conventional name of the intrinsic matrix
-    camera: CameraModel
+    camera: PinholeCamera
     bright_object_mask: np.ndarray
     irradiance: np.ndarray
     family: str
@@ -147,7 +147,7 @@ def _cast_rays(seabed: Seabed, rays_world: np.ndarray, centre: np.ndarray) -> _S
     return _SeabedHits(x=x, y=y, z=z, depth_along_axis=t, path_length=t * np.linalg.norm(rays_world, axis=-1))
 
 
-def _vignette(camera: CameraModel, strength: float) -> np.ndarray:
+def _vignette(camera: PinholeCamera, strength: float) -> np.ndarray:
     u, v = np.meshgrid(np.arange(camera.width, dtype=np.float32), np.arange(camera.height, dtype=np.float32))
     r2 = ((u - camera.cx) / (camera.width / 2)) ** 2 + ((v - camera.cy) / (camera.height / 2)) ** 2
     return (1.0 - strength * r2 / 2.0).astype(np.float32)[..., None]
@@ -177,7 +177,7 @@ def _jpeg_round_trip(image: np.ndarray, quality: int) -> np.ndarray:
     return cv2.imdecode(encoded, cv2.IMREAD_COLOR)
 
 
-def render_frame(config: SceneConfig, *, time_s: float, camera: CameraModel, pose: np.ndarray | None = None,
+def render_frame(config: SceneConfig, *, time_s: float, camera: PinholeCamera, pose: np.ndarray | None = None,
                  seed: int = 0, calm_surface: bool = False, jpeg_quality: int | None = None) -> SynthFrame:
     """Render one frame of ``config`` seen by ``camera`` at ``pose`` and wave time ``time_s``.
 

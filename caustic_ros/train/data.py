@@ -177,7 +177,7 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
     Raises:
         caustic_ros.errors.ConfigError: unknown family.
     """
-    from caustic_ros.synth.camera import CameraModel
+    from caustic_ros.synth.camera import PinholeCamera
     from caustic_ros.synth.render import nominal_pose, render_frame
     from caustic_ros.synth.scene import sample_scene_config
 
@@ -190,7 +190,7 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
         if index % frames_per_scene == 0:
             config = sample_scene_config(family, rng)
         assert config is not None
-        camera = CameraModel.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(50.0, 95.0)))
+        camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(50.0, 95.0)))
         pose = nominal_pose(config, x_m=float(rng.uniform(0, config.seabed.size_m)),
                             y_m=float(rng.uniform(0, config.seabed.size_m)),
                             heading_rad=float(rng.uniform(0, 2 * np.pi)))

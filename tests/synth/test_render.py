@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from caustic_ros.errors import GeometryError
-from caustic_ros.synth.camera import CameraModel
+from caustic_ros.synth.camera import PinholeCamera
 from caustic_ros.synth.render import nominal_pose, render_frame
 from caustic_ros.synth.scene import SceneConfig, sample_scene_config
 from caustic_ros.synth.seabed import SCENE_FAMILIES
 
-CAMERA = CameraModel.from_fov(160, 120)
+CAMERA = PinholeCamera.from_fov(160, 120)
 
 
 def _config(family: str, seed: int = 0) -> SceneConfig:
