@@ -25,6 +25,53 @@ FRAMES_PER_CAMERA = 4
 LOG_DELAY_NS = 3_000_000
 
 
+def write_brightness_model(path: Path, *, output: str = "probability", gain: float = 30.0,
+                           metadata: dict[str, str] | None = None) -> Path:
+    """A real ONNX segmenter following the model contract: ``sigmoid(gain * (mean colour - 0.5))``.
+
+    Bright pixels come out caustic, dark ones clean; ``output`` picks the contract's
+    output kind (``probability``, ``logit`` or ``logits2``).
+    """
+    import onnx
+    from onnx import TensorProto, helper
+
+    from caustic_ros.core.model_contract import ModelContract
+
+    weight = helper.make_tensor("w", TensorProto.FLOAT, [1, 3, 1, 1], [gain / 3.0] * 3)
+    bias = helper.make_tensor("b", TensorProto.FLOAT, [1], [-gain / 2.0])
+    nodes = [helper.make_node("Conv", ["image", "w", "b"], ["logit"])]
+    if output == "probability":
+        nodes.append(helper.make_node("Sigmoid", ["logit"], ["probability"]))
+    elif output == "logits2":
+        nodes.append(helper.make_node("Neg", ["logit"], ["negative"]))
+        nodes.append(helper.make_node("Concat", ["negative", "logit"], ["logits2"], axis=1))
+    graph = helper.make_graph(
+        nodes, "brightness",
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, ["n", 3, "h", "w"])],
+        [helper.make_tensor_value_info(nodes[-1].output[0], TensorProto.FLOAT, ["n", None, "h", "w"])],
+        initializer=[weight, bias],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    entries = ModelContract(output=output, architecture="brightness").to_metadata()
+    entries.update(metadata or {})
+    for key, value in entries.items():
+        model.metadata_props.add(key=key, value=value)
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+@pytest.fixture
+def brightness_model(tmp_path: Path) -> Callable[..., Path]:
+    """Factory of :func:`write_brightness_model` files in ``tmp_path``: ``brightness_model("m.onnx", output=...)``."""
+
+    def make(name: str = "tiny.onnx", **options: Any) -> Path:
+        return write_brightness_model(tmp_path / name, **options)
+
+    return make
+
+
 @dataclasses.dataclass(frozen=True)
 class RecordedMessage:
     """One message as a ROS 2 reader must see it: ``data`` is its CDR (Jazzy) encoding."""

@@ -5,11 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import onnx
 import pytest
-from onnx import TensorProto, helper
 
-from caustic_ros.core.model_contract import ModelContract
 from caustic_ros.core.segmentation import (
     OnnxSegmenter,
     ThresholdSegmenter,
@@ -19,35 +16,6 @@ from caustic_ros.core.segmentation import (
 from caustic_ros.errors import ConfigError, ModelError
 
 
-def write_brightness_model(path: Path, *, output: str = "probability", metadata: dict[str, str] | None = None) -> Path:
-    """A real ONNX model: mean of the channels, scaled, through a sigmoid (or as logits)."""
-    weight = helper.make_tensor("w", TensorProto.FLOAT, [1, 3, 1, 1], [10.0 / 3] * 3)
-    bias = helper.make_tensor("b", TensorProto.FLOAT, [1], [-5.0])
-    nodes = [helper.make_node("Conv", ["image", "w", "b"], ["logit"])]
-    out_name = "logit"
-    if output == "probability":
-        nodes.append(helper.make_node("Sigmoid", ["logit"], ["probability"]))
-        out_name = "probability"
-    elif output == "logits2":
-        nodes.append(helper.make_node("Neg", ["logit"], ["negative"]))
-        nodes.append(helper.make_node("Concat", ["negative", "logit"], ["logits2"], axis=1))
-        out_name = "logits2"
-    graph = helper.make_graph(
-        nodes, "brightness",
-        [helper.make_tensor_value_info("image", TensorProto.FLOAT, ["n", 3, "h", "w"])],
-        [helper.make_tensor_value_info(out_name, TensorProto.FLOAT, None)],
-        initializer=[weight, bias],
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    entries = ModelContract(output=output if output != "logits2" else "logits2").to_metadata()
-    entries.update(metadata or {})
-    for key, value in entries.items():
-        model.metadata_props.add(key=key, value=value)
-    onnx.save(model, str(path))
-    return path
-
-
 def half_bright_image(height: int = 48, width: int = 64) -> np.ndarray:
     image = np.full((height, width, 3), 40, np.uint8)
     image[:, width // 2:] = 230
@@ -55,28 +23,28 @@ def half_bright_image(height: int = 48, width: int = 64) -> np.ndarray:
 
 
 @pytest.mark.parametrize("output", ["probability", "logit", "logits2"])
-def test_onnx_segmenter_reads_every_output_kind_the_contract_allows(tmp_path: Path, output: str) -> None:
-    segmenter = OnnxSegmenter(write_brightness_model(tmp_path / "m.onnx", output=output), threads=1)
+def test_onnx_segmenter_reads_every_output_kind_the_contract_allows(brightness_model, output: str) -> None:
+    segmenter = OnnxSegmenter(brightness_model("m.onnx", output=output), threads=1)
     prob = segmenter.probability(half_bright_image())
     assert prob.shape == (48, 64) and prob.dtype == np.float32
     assert prob[:, :32].max() < 0.2 and prob[:, 32:].min() > 0.8
 
 
-def test_sliding_window_averages_to_the_full_frame_result_for_a_pointwise_model(tmp_path: Path) -> None:
-    path = write_brightness_model(tmp_path / "m.onnx")
+def test_sliding_window_averages_to_the_full_frame_result_for_a_pointwise_model(brightness_model) -> None:
+    path = brightness_model("m.onnx")
     image = np.random.default_rng(0).integers(0, 255, (150, 290, 3), np.uint8)
     full = OnnxSegmenter(path, threads=1).probability(image)
     tiled = OnnxSegmenter(path, threads=1, sliding_window=True).probability(image)
     np.testing.assert_allclose(tiled, full, atol=1e-5)
 
 
-def test_inference_scale_returns_probability_at_input_size(tmp_path: Path) -> None:
-    segmenter = OnnxSegmenter(write_brightness_model(tmp_path / "m.onnx"), inference_scale=0.5)
+def test_inference_scale_returns_probability_at_input_size(brightness_model) -> None:
+    segmenter = OnnxSegmenter(brightness_model("m.onnx"), inference_scale=0.5)
     assert segmenter.probability(half_bright_image(61, 83)).shape == (61, 83)
 
 
-def test_size_multiple_pads_and_crops_back(tmp_path: Path) -> None:
-    path = write_brightness_model(tmp_path / "m.onnx", metadata={"caustic_ros.size_multiple": "16"})
+def test_size_multiple_pads_and_crops_back(brightness_model) -> None:
+    path = brightness_model("m.onnx", metadata={"caustic_ros.size_multiple": "16"})
     segmenter = OnnxSegmenter(path)
     assert segmenter.contract.size_multiple == 16
     assert segmenter.probability(half_bright_image(37, 53)).shape == (37, 53)
@@ -91,8 +59,8 @@ def test_missing_or_garbage_model_is_a_model_error(tmp_path: Path) -> None:
         OnnxSegmenter(garbage)
 
 
-def test_bad_contract_metadata_is_a_model_error(tmp_path: Path) -> None:
-    path = write_brightness_model(tmp_path / "m.onnx", metadata={"caustic_ros.output": "heatmap"})
+def test_bad_contract_metadata_is_a_model_error(brightness_model) -> None:
+    path = brightness_model("m.onnx", metadata={"caustic_ros.output": "heatmap"})
     with pytest.raises(ModelError, match="output must be one of"):
         OnnxSegmenter(path)
 

@@ -85,32 +85,6 @@ def mask_array(msg: Any) -> np.ndarray:
     return np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)[:, : msg.width]
 
 
-def tiny_onnx_model(path: Path) -> Path:
-    """Sigmoid(1x1 conv): probability ~1 where the mean colour is bright, ~0 where dark."""
-    import onnx
-    from onnx import TensorProto, helper
-
-    from caustic_ros.core.model_contract import ModelContract
-
-    weight = helper.make_tensor("w", TensorProto.FLOAT, (1, 3, 1, 1), [10.0, 10.0, 10.0])
-    bias = helper.make_tensor("b", TensorProto.FLOAT, (1,), [-15.0])
-    graph = helper.make_graph(
-        [helper.make_node("Conv", ["image", "w", "b"], ["logit"]), helper.make_node("Sigmoid", ["logit"], ["prob"])],
-        "tiny_caustic",
-        [helper.make_tensor_value_info("image", TensorProto.FLOAT, ["N", 3, "H", "W"])],
-        [helper.make_tensor_value_info("prob", TensorProto.FLOAT, ["N", 1, "H", "W"])],
-        initializer=[weight, bias],
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
-    model.ir_version = 8
-    for key, value in ModelContract(architecture="tiny_conv").to_metadata().items():
-        entry = model.metadata_props.add()
-        entry.key, entry.value = key, value
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return path
-
-
 def test_every_image_gets_one_mask_with_its_header_and_size(peer: Any, start_node: Any) -> None:
     node = start_node(segmenter="threshold", cameras="['/cam']")
     streams = Streams(peer)
@@ -193,8 +167,8 @@ def test_garbage_and_truncated_jpegs_are_rejected_on_compressed_input(peer: Any,
     assert node.alive()
 
 
-def test_an_onnx_model_drives_mask_probability_and_polarity(peer: Any, start_node: Any, tmp_path: Path) -> None:
-    model = tiny_onnx_model(tmp_path / "tiny.onnx")
+def test_an_onnx_model_drives_mask_probability_and_polarity(peer: Any, start_node: Any, brightness_model: Any) -> None:
+    model = brightness_model()
     node = start_node(segmenter="onnx", model_path=str(model), cameras="['/cam']", publish_probability="true",
                       mask_polarity="clean_white")
     streams = Streams(peer)

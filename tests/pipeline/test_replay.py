@@ -12,11 +12,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import onnx
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from onnx import TensorProto, helper
 from rosbags.highlevel import AnyReader
 
 from caustic_ros.errors import BagError, ConfigError
@@ -43,20 +41,6 @@ def decoded_output(path: Path, topic: str) -> list[tuple[int, object]]:
         if not conns:  # AnyReader reads every connection when given none
             return []
         return [(t, reader.deserialize(d, c.msgtype)) for c, t, d in reader.messages(connections=conns)]
-
-
-def write_sigmoid_conv_model(path: Path) -> Path:
-    """A real ONNX segmenter: Sigmoid of a 1x1 Conv, (N, 3, H, W) -> (N, 1, H, W) float32."""
-    weight = helper.make_tensor("w", TensorProto.FLOAT, [1, 3, 1, 1], [4.0, 4.0, 4.0])
-    bias = helper.make_tensor("b", TensorProto.FLOAT, [1], [-6.0])
-    graph = helper.make_graph(
-        [helper.make_node("Conv", ["image", "w", "b"], ["logit"]), helper.make_node("Sigmoid", ["logit"], ["prob"])],
-        "sigmoid_conv", [helper.make_tensor_value_info("image", TensorProto.FLOAT, ["n", 3, "h", "w"])],
-        [helper.make_tensor_value_info("prob", TensorProto.FLOAT, ["n", 1, "h", "w"])], initializer=[weight, bias])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    onnx.save(model, str(path))
-    return path
 
 
 def cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -166,8 +150,8 @@ def test_bad_images_are_skipped_counted_warned_once_per_topic_and_still_copied(r
     assert copied.count("/stereo/left/image_raw") == copied.count("/down/image_raw/compressed") == 5
 
 
-def test_an_onnx_model_with_probability_output_and_clean_white_polarity(recorded_bag, tmp_path):
-    model = write_sigmoid_conv_model(tmp_path / "tiny.onnx")
+def test_an_onnx_model_with_probability_output_and_clean_white_polarity(recorded_bag, brightness_model, tmp_path):
+    model = brightness_model()
     recording = recorded_bag("rosbag2_sqlite3")
     config = ReplayConfig(mask=MaskConfig(segmenter="onnx", model_path=str(model), publish_probability=True,
                                           invert_mask=True), cameras=("/stereo/left",))
