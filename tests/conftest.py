@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -23,6 +26,24 @@ WIDTH, HEIGHT = 64, 48
 FRAMES_PER_CAMERA = 4
 #: Log times trail header stamps, as a recorder receiving the frames would record them.
 LOG_DELAY_NS = 3_000_000
+
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_caustic_ros(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """Run ``caustic-ros`` in a separate process as a user would (the venv's console script)."""
+    script = Path(sys.executable).with_name("caustic-ros")
+    command = [str(script)] if script.exists() else [
+        sys.executable, "-c", "import sys; from caustic_ros.cli import main; sys.exit(main())"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO_ROOT), os.environ.get("PYTHONPATH")])))
+    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=timeout, env=env, check=False)
+
+
+@pytest.fixture
+def cli() -> Callable[..., subprocess.CompletedProcess[str]]:
+    """:func:`run_caustic_ros`: ``cli("replay", INPUT, "--output", OUT)``."""
+    return run_caustic_ros
 
 
 def write_brightness_model(path: Path, *, output: str = "probability", gain: float = 30.0,

@@ -7,8 +7,6 @@ import hashlib
 import io
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +22,6 @@ from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
 from caustic_ros.pipeline.replay import ReplayConfig, TerminalProgress, find_camera_streams, replay_bag
 
 BAG_KINDS = ("rosbag2_mcap", "rosbag2_sqlite3", "bare_mcap", "bare_db3", "rosbag1")
-REPO_ROOT = Path(__file__).resolve().parents[2]
 THRESHOLD = ReplayConfig(mask=MaskConfig(segmenter="threshold"))
 SOURCES = {"/stereo/left": "/stereo/left/image_raw", "/stereo/right": "/stereo/right/image_raw",
            "/down": "/down/image_raw/compressed"}
@@ -41,15 +38,6 @@ def decoded_output(path: Path, topic: str) -> list[tuple[int, object]]:
         if not conns:  # AnyReader reads every connection when given none
             return []
         return [(t, reader.deserialize(d, c.msgtype)) for c, t, d in reader.messages(connections=conns)]
-
-
-def cli(*args: str) -> subprocess.CompletedProcess[str]:
-    """Run ``caustic-ros`` in a separate process as a user would."""
-    script = Path(sys.executable).with_name("caustic-ros")
-    command = [str(script)] if script.exists() else [
-        sys.executable, "-c", "import sys; from caustic_ros.cli import main; sys.exit(main())"]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO_ROOT), os.environ.get("PYTHONPATH")])))
-    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=300, env=env, check=False)
 
 
 @pytest.mark.parametrize("kind", BAG_KINDS)
@@ -225,7 +213,7 @@ def test_a_truncated_mcap_is_processed_as_far_as_it_goes_and_the_loss_reported(r
     assert any("input is damaged" in warning for warning in summary.warnings)
 
 
-def test_cli_replays_with_a_params_file_and_prints_one_summary_line(recorded_bag, tmp_path):
+def test_cli_replays_with_a_params_file_and_prints_one_summary_line(recorded_bag, cli, tmp_path):
     recording = recorded_bag("rosbag1")
     params = tmp_path / "mask.yaml"
     params.write_text("/**:\n  ros__parameters:\n    segmenter: threshold\n"
@@ -261,7 +249,7 @@ def _damage(tmp_path: Path, recorded_bag, case: str) -> Path:
 
 @pytest.mark.parametrize("case", ["mcap cut in half", "db3 missing tables", "garbage file", "empty directory",
                                   "missing path"])
-def test_cli_reports_unreadable_inputs_in_one_line_and_writes_nothing(recorded_bag, tmp_path, case):
+def test_cli_reports_unreadable_inputs_in_one_line_and_writes_nothing(recorded_bag, cli, tmp_path, case):
     path = _damage(tmp_path, recorded_bag, case)
     result = cli("replay", str(path), "--output", str(tmp_path / "out"), "--segmenter", "threshold")
     assert result.returncode != 0
@@ -270,7 +258,7 @@ def test_cli_reports_unreadable_inputs_in_one_line_and_writes_nothing(recorded_b
     assert not (tmp_path / "out").exists()
 
 
-def test_cli_processes_an_mcap_without_footer_and_says_it_is_damaged(recorded_bag, tmp_path):
+def test_cli_processes_an_mcap_without_footer_and_says_it_is_damaged(recorded_bag, cli, tmp_path):
     path = recorded_bag("bare_mcap").path
     path.write_bytes(path.read_bytes()[:-37])
     result = cli("replay", str(path), "--output", str(tmp_path / "out"), "--segmenter", "threshold")
@@ -280,7 +268,7 @@ def test_cli_processes_an_mcap_without_footer_and_says_it_is_damaged(recorded_ba
 
 
 @pytest.mark.parametrize("problem, text", [("exists", "exists already"), ("params", "threshold must be a number")])
-def test_cli_refuses_an_existing_output_and_a_bad_params_file(recorded_bag, tmp_path, problem, text, digest_of):
+def test_cli_refuses_an_existing_output_and_a_bad_params_file(recorded_bag, cli, tmp_path, problem, text, digest_of):
     recording = recorded_bag("bare_mcap")
     (tmp_path / "out").mkdir()
     params = tmp_path / "bad.yaml"

@@ -1,0 +1,91 @@
+"""The offline tools as a user runs them: ``mask``, ``demo``, ``eval``, ``bench``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from caustic_ros.synth.camera import PinholeCamera
+from caustic_ros.synth.dive_bag import write_dive_bag
+from caustic_ros.synth.render import render_frame
+from caustic_ros.synth.scene import sample_scene_config
+
+pytestmark = pytest.mark.slow
+
+
+def rendered_image(path: Path, seed: int = 0) -> Path:
+    config = sample_scene_config("pebbles", np.random.default_rng(seed))
+    frame = render_frame(config, time_s=1.0, camera=PinholeCamera.from_fov(96, 72), seed=seed)
+    cv2.imwrite(str(path), frame.image)
+    return path
+
+
+def test_mask_writes_one_same_sized_mask_per_image_and_never_touches_inputs(cli, brightness_model, tmp_path):
+    images = [rendered_image(tmp_path / "a.png", 1), rendered_image(tmp_path / "b.jpg", 2)]
+    before = [p.read_bytes() for p in images]
+    result = cli("mask", *map(str, images), "--output-dir", str(tmp_path / "masks"), "--model",
+                 str(brightness_model()), "--probability")
+    assert result.returncode == 0, result.stderr
+    for path in images:
+        mask = cv2.imread(str(tmp_path / "masks" / f"{path.stem}_mask.png"), cv2.IMREAD_UNCHANGED)
+        assert mask.shape == (72, 96) and set(np.unique(mask)) <= {0, 255}
+        assert (tmp_path / "masks" / f"{path.stem}_probability.png").exists()
+    assert [p.read_bytes() for p in images] == before
+
+
+def test_mask_reports_an_unreadable_image_in_one_line_and_exits_non_zero(cli, tmp_path):
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not an image")
+    result = cli("mask", str(bad), "--output-dir", str(tmp_path / "out"), "--segmenter", "threshold")
+    assert result.returncode == 1
+    assert "cannot read image" in result.stdout and "Traceback" not in result.stdout + result.stderr
+
+
+def test_demo_replays_a_dive_and_writes_bag_contact_sheet_and_summary(cli, tmp_path):
+    bag = tmp_path / "dive"
+    write_dive_bag(bag, seed=4, frames=4, rate_hz=10.0, size=(160, 120), compressed=True)
+    params = tmp_path / "params.yaml"
+    params.write_text("caustic_mask_node:\n  ros__parameters:\n    segmenter: threshold\n")
+    result = cli("demo", "--bag", str(bag), "--output", str(tmp_path / "demo"), "--params", str(params))
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "demo" / "dive_masked" / "replay_summary.json").read_text())
+    assert summary["frames"] == 8 and summary["rejected"] == 0
+    sheet = cv2.imread(str(tmp_path / "demo" / "contact_sheet.png"))
+    assert sheet is not None and sheet.shape[0] > 3 * 120  # four rows of image | mask | overlay
+    again = cli("demo", "--bag", str(bag), "--output", str(tmp_path / "demo"), "--params", str(params))
+    assert again.returncode == 1 and "exists" in again.stderr  # never replaces without --overwrite
+
+
+def test_demo_without_its_bag_is_one_clear_error(cli, tmp_path):
+    result = cli("demo", "--bag", str(tmp_path / "missing"), "--output", str(tmp_path / "out"))
+    assert result.returncode == 1 and result.stderr.count("\n") == 1 and "not found" in result.stderr
+
+
+def test_eval_scores_the_model_and_the_threshold_baseline_on_named_families(cli, brightness_model, tmp_path):
+    result = cli("eval", "--model", str(brightness_model()), "--families", "boulders,seagrass", "--frames", "1",
+                 "--size", "96x72", "--json", str(tmp_path / "scores.json"), "--examples", str(tmp_path / "look"))
+    assert result.returncode == 0, result.stderr
+    scores = json.loads((tmp_path / "scores.json").read_text())["scores"]
+    assert set(scores) == {"boulders", "seagrass", "all held-out"}
+    for method in ("model", "threshold"):
+        assert 0.0 <= scores["all held-out"][method]["accuracy"] <= 1.0
+    assert "caustic F1" in result.stdout and (tmp_path / "look" / "eval_examples.png").exists()
+
+
+def test_eval_refuses_unknown_families(cli, brightness_model):
+    result = cli("eval", "--model", str(brightness_model()), "--families", "coral_reef", "--frames", "1")
+    assert result.returncode == 1 and "unknown scene families" in result.stderr
+
+
+def test_bench_prints_frames_per_second_and_flops_per_size(cli, brightness_model, tmp_path):
+    result = cli("bench", "--model", str(brightness_model()), "--sizes", "64x48,96x72", "--frames", "2",
+                 "--baseline", "none", "--no-replay", "--json", str(tmp_path / "bench.json"))
+    assert result.returncode == 0, result.stderr
+    report = json.loads((tmp_path / "bench.json").read_text())
+    assert [row["size"] for row in report["sizes"]] == ["64x48", "96x72"]
+    assert all(row["stage_raw_fps"] > 0 and row["gflops_per_frame"] > 0 for row in report["sizes"])
+    assert report["matmul_gflops"] > 0
