@@ -30,6 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "or 'none'")
     parser.add_argument("--baseline-frames", type=int, default=2)
     parser.add_argument("--no-replay", action="store_true", help="skip the replay throughput run")
+    parser.add_argument("--no-live", action="store_true", help="skip the live node run (memory, rate over DDS)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     parser.set_defaults(func=run)
 
@@ -156,6 +157,12 @@ def run(args: argparse.Namespace) -> int:
         replay = results["replay"]
         print(f"replay through the mask stage: {replay['stereo_fps']:.1f} stereo frames/s "
               f"({replay['frames']} stereo frames 640x480 jpeg; target >= 20)")
+    if not args.no_live:
+        live = _live_node_run(args.model, args.threads)
+        results["live_node"] = live
+        print(f"live caustic_mask_node, stereo 640x480 bgr8 at {live['rate_hz']:g} Hz for {live['seconds']:g} s: "
+              f"{live['masks_received']}/{live['images_sent']} masks back, peak RSS {live['peak_rss_mb']:.0f} MB "
+              f"(target < 500 MB)")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0
@@ -223,3 +230,75 @@ def _replay_throughput(model: str, threads: int) -> dict:
                              progress=None)
         seconds = time.perf_counter() - start
     return {"frames": frames, "seconds": seconds, "stereo_fps": frames / seconds, "summary_fps": summary.frames_per_second}
+
+
+def _live_node_run(model: str, threads: int, *, rate_hz: float = 10.0, seconds: float = 6.0) -> dict:
+    """Start ``caustic_mask_node`` in its own process, stream stereo frames at it over DDS,
+    count the masks that come back and sample the node's resident memory."""
+    import os
+    import subprocess
+    import sys
+
+    import psutil
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Image
+
+    from caustic_ros.io.image_codec import encode_image
+
+    domain_id = 100 + os.getpid() % 100
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    command = [sys.executable, "-m", "caustic_ros.nodes.mask_node", "--ros-args", "-p", f"threads:={threads}"]
+    if model:
+        command += ["-p", f"model_path:={model}"]
+    node_process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    context = Context()
+    rclpy.init(args=[], context=context, domain_id=domain_id)
+    peer = rclpy.create_node("caustic_bench_peer", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(peer)
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    cameras = ("/stereo/left", "/stereo/right")
+    publishers = {cam: peer.create_publisher(Image, f"{cam}/image_raw", qos) for cam in cameras}
+    received = {"count": 0}
+    for cam in cameras:
+        peer.create_subscription(Image, f"{cam}/caustic_mask", lambda _msg: received.__setitem__(
+            "count", received["count"] + 1), qos)
+    fields = encode_image(bench_image(640, 480, seed=3), "bgr8")
+    process = psutil.Process(node_process.pid)
+    peak_rss = 0
+    sent = 0
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
+            executor.spin_once(timeout_sec=0.1)
+        start = time.monotonic()
+        end = start + seconds
+        next_frame = start
+        while time.monotonic() < end:
+            now = time.monotonic()
+            if now >= next_frame:
+                stamp = peer.get_clock().now().to_msg()
+                for cam, publisher in publishers.items():
+                    msg = Image(height=fields.height, width=fields.width, encoding=fields.encoding,
+                                is_bigendian=fields.is_bigendian, step=fields.step, data=fields.data)
+                    msg.header.stamp = stamp
+                    msg.header.frame_id = cam.strip("/").replace("/", "_") + "_optical"
+                    publisher.publish(msg)
+                    sent += 1
+                next_frame += 1.0 / rate_hz
+            executor.spin_once(timeout_sec=0.005)
+            peak_rss = max(peak_rss, process.memory_info().rss)
+        settle = time.monotonic() + 3.0
+        while time.monotonic() < settle and received["count"] < sent:
+            executor.spin_once(timeout_sec=0.05)
+        peak_rss = max(peak_rss, process.memory_info().rss)
+    finally:
+        peer.destroy_node()
+        rclpy.try_shutdown(context=context)
+        node_process.terminate()
+        node_process.wait(10)
+    return {"rate_hz": rate_hz, "seconds": seconds, "images_sent": sent, "masks_received": received["count"],
+            "peak_rss_mb": peak_rss / 2**20}

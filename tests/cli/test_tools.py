@@ -83,7 +83,7 @@ def test_eval_refuses_unknown_families(cli, brightness_model):
 
 def test_bench_prints_frames_per_second_and_flops_per_size(cli, brightness_model, tmp_path):
     result = cli("bench", "--model", str(brightness_model()), "--sizes", "64x48,96x72", "--frames", "2",
-                 "--baseline", "none", "--no-replay", "--json", str(tmp_path / "bench.json"))
+                 "--baseline", "none", "--no-replay", "--no-live", "--json", str(tmp_path / "bench.json"))
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / "bench.json").read_text())
     assert [row["size"] for row in report["sizes"]] == ["64x48", "96x72"]
