@@ -101,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
     header = typestore.types["std_msgs/msg/Header"](
         stamp=typestore.types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="cam")
 
+    sizes = parse_sizes(args.sizes)
     results: dict[str, object] = {}
     gemm = matmul_gflops()
     results["matmul_gflops"] = gemm
@@ -113,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     flops_counter = _flops_counter()
 
     rows = []
-    for width, height in parse_sizes(args.sizes):
+    for width, height in sizes:
         image = bench_image(width, height)
         fields = encode_image(image, "bgr8")
         raw_msg = image_type(header=header, height=fields.height, width=fields.width, encoding=fields.encoding,

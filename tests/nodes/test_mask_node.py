@@ -219,3 +219,22 @@ def test_a_missing_model_stops_the_node_with_one_clear_error(domain_id: int, tmp
         env=ros_env(domain_id), capture_output=True, text=True, timeout=60)
     assert result.returncode == 1
     assert "segmentation model not found" in result.stdout + result.stderr
+
+
+def test_the_shipped_model_masks_a_rendered_caustic_frame_with_default_parameters(peer: Any, start_node: Any) -> None:
+    from caustic_ros.synth.camera import PinholeCamera
+    from caustic_ros.synth.render import render_frame
+    from caustic_ros.synth.scene import sample_scene_config
+
+    config = sample_scene_config("boulders", np.random.default_rng(7))
+    frame = render_frame(config, time_s=2.0, camera=PinholeCamera.from_fov(320, 240), seed=7)
+    node = start_node(cameras="['/cam']")  # segmenter onnx, the model inside the package
+    streams = Streams(peer)
+    streams.wait_connected(node)
+    mask = mask_array(streams.send_and_wait_for_mask(image_msg(frame.image, "bgr8", 0)))
+    truth = frame.mask > 0
+    predicted = mask > 0
+    overlap = np.count_nonzero(predicted & truth)
+    f1 = 2 * overlap / (np.count_nonzero(predicted) + np.count_nonzero(truth))
+    assert f1 > 0.6, f1
+    assert streams.latest_values()["segmenter"] == "onnx:caustic_seg.onnx"
