@@ -17,6 +17,14 @@ TRAIN_FAMILIES_KEY = "caustic_ros.train.families"
 #: Seeds of evaluation scenes start here, far from any training seed.
 EVAL_SEED_BASE = 10_000_000
 
+#: Cross-family splits in the spirit of the paper's Table 1 (train on some seabeds, test on
+#: others): similar backgrounds grouped, plus one single-family training.
+CROSS_FAMILY_SPLITS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
+    (("sand_ripples", "pebbles", "cobbles"), ("flat_rock", "seagrass", "boulders")),
+    (("flat_rock", "seagrass", "boulders", "mixed_bright"), ("sand_ripples", "pebbles", "cobbles")),
+    (("mixed_bright",), ("sand_ripples", "flat_rock", "seagrass", "boulders")),
+)
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("eval", help="caustic F1, non-caustic F1, accuracy on held-out synthetic scenes")
@@ -31,6 +39,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--sliding-window", action="store_true", help="also score the paper's sliding window")
     parser.add_argument("--examples", type=Path, default=None, help="write image | truth | prediction PNGs here")
     parser.add_argument("--json", type=Path, default=None, help="also write the scores here")
+    parser.add_argument("--cross-family", action="store_true",
+                        help="train one model per cross-family split (paper Table 1 style) and score each on its "
+                             "test families; needs the train extra")
+    parser.add_argument("--train-minutes", type=float, default=10.0,
+                        help="with --cross-family: training budget per split")
+    parser.add_argument("--train-frames", type=int, default=240, help="with --cross-family: frames per split")
+    parser.add_argument("--work-dir", type=Path, default=Path("out/cross_family"),
+                        help="with --cross-family: where the split models are written")
     parser.set_defaults(func=run)
 
 
@@ -58,6 +74,56 @@ def render_eval_frames(family: str, count: int, width: int, height: int, seed: i
                            seed=int(rng.integers(0, 2**31 - 1)), jpeg_quality=jpeg)
 
 
+def score_families(segmenter, families: tuple[str, ...], frames: int, width: int, height: int, seed: int,
+                   threshold: float = 0.5):
+    """Accumulated confusion counts of ``segmenter`` on rendered frames of ``families``."""
+    from caustic_ros.core.metrics import ConfusionCounts
+    from caustic_ros.core.segmentation import mask_from_probability
+
+    counts = ConfusionCounts()
+    for family in families:
+        for frame in render_eval_frames(family, frames, width, height, seed):
+            predicted = mask_from_probability(segmenter.probability(frame.image), threshold)
+            counts.add(predicted, frame.mask, frame.bright_object_mask & (frame.mask == 0))
+    return counts
+
+
+def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
+    from caustic_ros.cli import main as cli_main
+    from caustic_ros.core.segmentation import OnnxSegmenter, ThresholdSegmenter
+    from caustic_ros.errors import ConfigError
+
+    args.work_dir.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for index, (train_families, test_families) in enumerate(CROSS_FAMILY_SPLITS, start=1):
+        model_path = args.work_dir / f"split{index}.onnx"
+        print(f"split {index}: training on {', '.join(train_families)} for {args.train_minutes:g} min", flush=True)
+        status = cli_main(["train", "--synthetic", ",".join(train_families), "--synthetic-frames",
+                           str(args.train_frames), "--budget-minutes", str(args.train_minutes), "--dice", "0.5",
+                           "--threads", str(args.threads), "--validate-every", "1000000", "--seed", str(index),
+                           "--output", str(model_path), "--overwrite"])
+        if status != 0:
+            raise ConfigError(f"training split {index} failed")
+        model = score_families(OnnxSegmenter(model_path, threads=args.threads), test_families, args.frames,
+                               width, height, args.seed).scores()
+        baseline = score_families(ThresholdSegmenter(), test_families, args.frames, width, height,
+                                  args.seed).scores()
+        rows.append((train_families, test_families, model, baseline))
+    print(f"{'training families':<42} {'testing families':<42} {'method':<10} {'caustic F1':>10} "
+          f"{'non-caustic F1':>15} {'accuracy':>9}")
+    report = []
+    for train_families, test_families, model, baseline in rows:
+        for name, scores in (("model", model), ("threshold", baseline)):
+            print(f"{','.join(train_families):<42} {','.join(test_families):<42} {name:<10} "
+                  f"{100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% {100 * scores.accuracy:>8.2f}%")
+            report.append({"train": list(train_families), "test": list(test_families), "method": name,
+                           **scores.__dict__})
+    if args.json:
+        args.json.write_text(json.dumps({"cross_family": report, "train_minutes": args.train_minutes,
+                                         "frames_per_family": args.frames, "size": [width, height]}, indent=2))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     import cv2
 
@@ -69,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
     from caustic_ros.synth.seabed import SCENE_FAMILIES
 
     ((width, height),) = parse_sizes(args.size)
+    if args.cross_family:
+        return run_cross_family(args, width, height)
     model = OnnxSegmenter(args.model or None, threads=args.threads)
     methods = {"model": model, "threshold": ThresholdSegmenter()}
     if args.sliding_window:

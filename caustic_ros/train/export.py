@@ -93,6 +93,10 @@ def export_onnx(
     handle, temp_name = tempfile.mkstemp(suffix=".onnx", dir=path.parent)
     os.close(handle)
     temp_path = Path(temp_name)
+    # mkstemp makes the file private; a model is a shareable artefact, so honour the umask instead.
+    umask = os.umask(0)
+    os.umask(umask)
+    temp_path.chmod(0o666 & ~umask)
     try:
         with torch.no_grad():
             torch.onnx.export(

@@ -89,3 +89,14 @@ def test_bench_prints_frames_per_second_and_flops_per_size(cli, brightness_model
     assert [row["size"] for row in report["sizes"]] == ["64x48", "96x72"]
     assert all(row["stage_raw_fps"] > 0 and row["gflops_per_frame"] > 0 for row in report["sizes"])
     assert report["matmul_gflops"] > 0
+
+
+def test_eval_cross_family_trains_one_model_per_split_and_scores_its_test_families(cli, tmp_path):
+    result = cli("eval", "--cross-family", "--train-minutes", "0.05", "--train-frames", "4", "--frames", "1",
+                 "--size", "96x72", "--threads", "1", "--work-dir", str(tmp_path / "splits"),
+                 "--json", str(tmp_path / "cross.json"), timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = json.loads((tmp_path / "cross.json").read_text())["cross_family"]
+    assert len(rows) == 6 and {row["method"] for row in rows} == {"model", "threshold"}
+    assert all(not set(row["train"]) & set(row["test"]) for row in rows)
+    assert len(list((tmp_path / "splits").glob("split*.onnx"))) == 3
