@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
     report: dict[str, object] = {"model": str(model.path), "trained_on": trained, "families": list(families),
                                  "frames_per_family": args.frames, "size": [width, height], "seed": args.seed,
                                  "scores": {}}
-    for label, counts in [*((f, c) for f, c in per_family.items()), ("all held-out", totals)]:
+    for label, counts in [*((f, c) for f, c in per_family.items()), ("all", totals)]:
         for name, count in counts.items():
             scores = count.scores()
             bright = "-" if math.isnan(scores.bright_false_positive) else f"{100 * scores.bright_false_positive:.1f} %"

@@ -70,9 +70,9 @@ def test_eval_scores_the_model_and_the_threshold_baseline_on_named_families(cli,
                  "--size", "96x72", "--json", str(tmp_path / "scores.json"), "--examples", str(tmp_path / "look"))
     assert result.returncode == 0, result.stderr
     scores = json.loads((tmp_path / "scores.json").read_text())["scores"]
-    assert set(scores) == {"boulders", "seagrass", "all held-out"}
+    assert set(scores) == {"boulders", "seagrass", "all"}
     for method in ("model", "threshold"):
-        assert 0.0 <= scores["all held-out"][method]["accuracy"] <= 1.0
+        assert 0.0 <= scores["all"][method]["accuracy"] <= 1.0
     assert "caustic F1" in result.stdout and (tmp_path / "look" / "eval_examples.png").exists()
 
 
