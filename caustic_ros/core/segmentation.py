@@ -210,9 +210,9 @@ class OnnxSegmenter:
             if out.shape[1] != 2:
                 msg = f"model {self.path.name} declares logits2 but returns {out.shape[1]} channels"
                 raise ModelError(msg)
-            prob = 1.0 / (1.0 + np.exp(out[:, 0] - out[:, 1]))
+            prob = _sigmoid(out[:, 1] - out[:, 0])
         elif kind == "logit":
-            prob = 1.0 / (1.0 + np.exp(-out[:, 0]))
+            prob = _sigmoid(out[:, 0])
         else:
             prob = out[:, 0]
         return prob[:, :height, :width].astype(np.float32, copy=False)
@@ -238,6 +238,11 @@ class OnnxSegmenter:
                 total[y:y + win, x:x + win] += prob
                 count[y:y + win, x:x + win] += 1.0
         return (total / count)[:height, :width]
+
+
+def _sigmoid(logit: np.ndarray) -> np.ndarray:
+    # The tanh form cannot overflow, unlike 1 / (1 + exp(-x)) for large negative logits.
+    return 0.5 * (1.0 + np.tanh(0.5 * logit))
 
 
 def _window_starts(length: int, window: int, stride: int) -> list[int]:
