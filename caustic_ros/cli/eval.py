@@ -74,17 +74,28 @@ def render_eval_frames(family: str, count: int, width: int, height: int, seed: i
                            seed=int(rng.integers(0, 2**31 - 1)), jpeg_quality=jpeg)
 
 
-def score_families(segmenter, families: tuple[str, ...], frames: int, width: int, height: int, seed: int,
-                   threshold: float = 0.5):
-    """Accumulated confusion counts of ``segmenter`` on rendered frames of ``families``."""
-    from caustic_ros.core.metrics import ConfusionCounts
+def score_frame(segmenter, frame, counts, threshold: float = 0.5):
+    """Segment one rendered frame, add it to ``counts`` and return the ``(H, W) uint8`` prediction.
+
+    Bright objects count as false positives only where no caustic falls on them.
+    """
     from caustic_ros.core.segmentation import mask_from_probability
 
-    counts = ConfusionCounts()
+    predicted = mask_from_probability(segmenter.probability(frame.image), threshold)
+    counts.add(predicted, frame.mask, frame.bright_object_mask & (frame.mask == 0))
+    return predicted
+
+
+def score_families(segmenters: dict, families: tuple[str, ...], frames: int, width: int, height: int,
+                   seed: int) -> dict:
+    """Confusion counts per segmenter name on the same rendered frames of ``families``."""
+    from caustic_ros.core.metrics import ConfusionCounts
+
+    counts = {name: ConfusionCounts() for name in segmenters}
     for family in families:
         for frame in render_eval_frames(family, frames, width, height, seed):
-            predicted = mask_from_probability(segmenter.probability(frame.image), threshold)
-            counts.add(predicted, frame.mask, frame.bright_object_mask & (frame.mask == 0))
+            for name, segmenter in segmenters.items():
+                score_frame(segmenter, frame, counts[name])
     return counts
 
 
@@ -104,11 +115,10 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
                            "--output", str(model_path), "--overwrite"])
         if status != 0:
             raise ConfigError(f"training split {index} failed")
-        model = score_families(OnnxSegmenter(model_path, threads=args.threads), test_families, args.frames,
-                               width, height, args.seed).scores()
-        baseline = score_families(ThresholdSegmenter(), test_families, args.frames, width, height,
-                                  args.seed).scores()
-        rows.append((train_families, test_families, model, baseline))
+        counts = score_families({"model": OnnxSegmenter(model_path, threads=args.threads),
+                                 "threshold": ThresholdSegmenter()}, test_families, args.frames, width, height,
+                                args.seed)
+        rows.append((train_families, test_families, counts["model"].scores(), counts["threshold"].scores()))
     print(f"{'training families':<42} {'testing families':<42} {'method':<10} {'caustic F1':>10} "
           f"{'non-caustic F1':>15} {'accuracy':>9}")
     report = []
@@ -129,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
 
     from caustic_ros.cli.bench import parse_sizes
     from caustic_ros.core.metrics import ConfusionCounts
-    from caustic_ros.core.segmentation import OnnxSegmenter, ThresholdSegmenter, mask_from_probability
+    from caustic_ros.core.segmentation import OnnxSegmenter, ThresholdSegmenter
     from caustic_ros.core.visualize import contact_sheet, overlay_mask
     from caustic_ros.errors import ConfigError
     from caustic_ros.synth.seabed import SCENE_FAMILIES
@@ -160,13 +170,9 @@ def run(args: argparse.Namespace) -> int:
     for family in families:
         per_family[family] = {name: ConfusionCounts() for name in methods}
         for index, frame in enumerate(render_eval_frames(family, args.frames, width, height, args.seed)):
-            bright_clean = frame.bright_object_mask & (frame.mask == 0)
-            predictions = {}
-            for name, segmenter in methods.items():
-                threshold = args.threshold if name != "threshold" else 0.5
-                predicted = mask_from_probability(segmenter.probability(frame.image), threshold)
-                predictions[name] = predicted
-                per_family[family][name].add(predicted, frame.mask, bright_clean)
+            predictions = {name: score_frame(segmenter, frame, per_family[family][name],
+                                             args.threshold if name != "threshold" else 0.5)
+                           for name, segmenter in methods.items()}
             if args.examples and index < 2:
                 example_rows.append([frame.image, frame.mask, overlay_mask(frame.image, predictions["model"]),
                                      predictions["threshold"]])
