@@ -29,6 +29,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--patch-size", type=int, default=128)
     parser.add_argument("--samples-per-epoch", type=int, default=10_000)
     parser.add_argument("--dice", type=float, default=0.0, help="weight of a soft Dice term added to the BCE")
+    parser.add_argument("--bright-weight", type=float, default=1.0,
+                        help="loss weight of bright non-caustic object pixels (synthetic frames only; 1 = plain BCE)")
     parser.add_argument("--validate-every", type=int, default=100, help="iterations between validation logs")
     parser.add_argument("--val-fraction", type=float, default=0.1,
                         help="share of images held out when the data has no val split")
@@ -83,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig(architecture=args.arch, epochs=args.epochs, learning_rate=args.lr,
                          batch_size=args.batch_size,
                          patch_size=args.patch_size, samples_per_epoch=args.samples_per_epoch,
-                         budget_minutes=args.budget_minutes, dice_weight=args.dice,
+                         budget_minutes=args.budget_minutes, dice_weight=args.dice, bright_weight=args.bright_weight,
                          validate_every=args.validate_every, seed=args.seed, threads=args.threads,
                          device=args.device)
     config.validate()
@@ -140,7 +142,8 @@ def run(args: argparse.Namespace) -> int:
         "val_accuracy": f"{final.accuracy:.5f}", "val_caustic_f1": f"{final.caustic_f1:.5f}",
         "val_non_caustic_f1": f"{final.non_caustic_f1:.5f}", "val_loss": f"{final.loss:.5f}",
         "recipe": f"SGD lr {config.learning_rate} momentum {config.momentum} wd {config.weight_decay} "
-                  f"batch {config.batch_size} patch {config.patch_size} dice {config.dice_weight}",
+                  f"batch {config.batch_size} patch {config.patch_size} dice {config.dice_weight} "
+                  f"bright weight {config.bright_weight}",
     }
     if synthetic_families:
         # caustic-ros eval scores the families a model has not seen (caustic_ros.train.families).
@@ -170,7 +173,8 @@ def _command_line(args: argparse.Namespace) -> str:
                   "--synthetic-size", args.synthetic_size]
     parts += ["--arch", args.arch, "--epochs", str(args.epochs), "--lr", str(args.lr), "--batch-size",
               str(args.batch_size), "--patch-size", str(args.patch_size), "--samples-per-epoch",
-              str(args.samples_per_epoch), "--dice", str(args.dice), "--seed", str(args.seed)]
+              str(args.samples_per_epoch), "--dice", str(args.dice), "--bright-weight", str(args.bright_weight),
+              "--seed", str(args.seed)]
     if args.budget_minutes:
         parts += ["--budget-minutes", str(args.budget_minutes)]
     if args.no_augment:

@@ -58,11 +58,17 @@ class CausticSample:
 
 @dataclasses.dataclass(frozen=True)
 class LabelledImage:
-    """A loaded pair: ``image`` ``(H, W, 3) uint8`` BGR, ``mask`` ``(H, W) bool`` (True = caustic)."""
+    """A loaded pair: ``image`` ``(H, W, 3) uint8`` BGR, ``mask`` ``(H, W) bool`` (True = caustic).
+
+    ``bright`` is an optional ``(H, W) bool`` plane of bright non-caustic objects (white
+    stones, shells, targets) outside the caustics, which training weighs more; only the
+    synthetic world knows it, real datasets leave it ``None``.
+    """
 
     image: np.ndarray
     mask: np.ndarray
     sample: CausticSample
+    bright: np.ndarray | None = None
 
 
 def dataset_splits(root: str | os.PathLike[str]) -> tuple[str, ...]:

@@ -53,13 +53,15 @@ def augmented_patch(image: np.ndarray, mask: np.ndarray, size: int, rng: np.rand
 
     Args:
         image: ``(H, W, 3) uint8`` BGR.
-        mask: ``(H, W) bool``, True = caustic.
+        mask: ``(H, W) bool``, True = caustic, or ``(H, W, K) bool`` label planes that
+            all get the image's geometric transform.
         size: side of the patch in pixels.
         rng: random source (the only one used, so a seeded generator repeats the patch).
         config: what to vary.
 
     Returns:
-        ``(size, size, 3) uint8`` BGR patch and ``(size, size) bool`` mask.
+        ``(size, size, 3) uint8`` BGR patch and the ``(size, size)`` (or ``(size, size, K)``)
+        bool mask.
 
     Raises:
         DatasetError: the image is smaller than 8 px; images smaller than ``size`` are
@@ -107,7 +109,7 @@ def photometric(image: np.ndarray, rng: np.random.Generator, config: AugmentConf
 
 def _scaled_crop(image: np.ndarray, mask: np.ndarray, size: int, rng: np.random.Generator,
                  scale_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    height, width = mask.shape
+    height, width = mask.shape[:2]
     # A zoom below size / min(H, W) would need a source window larger than the image.
     smallest = size / min(height, width)
     low, high = max(scale_range[0], smallest), max(scale_range[1], smallest)

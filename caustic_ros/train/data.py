@@ -74,7 +74,10 @@ def _limit(labelled: LabelledImage, max_side: int) -> LabelledImage:
     size = (max(1, round(width * scale)), max(1, round(height * scale)))
     image = cv2.resize(labelled.image, size, interpolation=cv2.INTER_AREA)
     mask = cv2.resize(labelled.mask.astype(np.float32), size, interpolation=cv2.INTER_AREA) >= 0.5
-    return LabelledImage(image=image, mask=mask, sample=labelled.sample)
+    bright = None
+    if labelled.bright is not None:
+        bright = cv2.resize(labelled.bright.astype(np.float32), size, interpolation=cv2.INTER_AREA) >= 0.5
+    return LabelledImage(image=image, mask=mask, sample=labelled.sample, bright=bright)
 
 
 class ImagePool:
@@ -107,30 +110,45 @@ class ImagePool:
 
 @dataclasses.dataclass(frozen=True)
 class PatchBatch:
-    """``images`` ``(B, 3, S, S) float32`` RGB / 255 and ``masks`` ``(B, 1, S, S) float32`` 0/1."""
+    """``images`` ``(B, 3, S, S) float32`` RGB / 255 and ``masks`` ``(B, 1, S, S) float32`` 0/1.
+
+    ``bright`` is ``(B, 1, S, S) float32`` 0/1, the bright non-caustic object pixels (all
+    zero where the source images do not know them).
+    """
 
     images: torch.Tensor
     masks: torch.Tensor
+    bright: torch.Tensor | None = None
 
 
-def to_tensor_batch(patches: Sequence[np.ndarray], masks: Sequence[np.ndarray]) -> PatchBatch:
+def to_tensor_batch(patches: Sequence[np.ndarray], masks: Sequence[np.ndarray],
+                    bright: Sequence[np.ndarray] | None = None) -> PatchBatch:
     """BGR uint8 patches and bool masks -> the contract's input layout (RGB / 255)."""
     stacked = np.stack(patches)[..., ::-1]                      # (B, S, S, 3) RGB
     images = torch.from_numpy(np.ascontiguousarray(stacked.transpose(0, 3, 1, 2))).float().div_(255.0)
     labels = torch.from_numpy(np.stack(masks).astype(np.float32))[:, None]
-    return PatchBatch(images=images, masks=labels)
+    bright_labels = None if bright is None else torch.from_numpy(np.stack(bright).astype(np.float32))[:, None]
+    return PatchBatch(images=images, masks=labels, bright=bright_labels)
 
 
 def random_batch(images: Sequence[LabelledImage], *, batch_size: int, patch_size: int,
                  rng: np.random.Generator, augment: AugmentConfig) -> PatchBatch:
     """``batch_size`` augmented random patches, each from a uniformly chosen image."""
-    patches, masks = [], []
+    patches, masks, bright = [], [], []
     for index in rng.integers(0, len(images), size=batch_size):
         labelled = images[int(index)]
-        patch, mask = augmented_patch(labelled.image, labelled.mask, patch_size, rng, augment)
+        if labelled.bright is None:
+            patch, mask = augmented_patch(labelled.image, labelled.mask, patch_size, rng, augment)
+            bright.append(np.zeros_like(mask))
+        else:
+            # One geometric transform for both label planes keeps them registered.
+            planes = np.dstack([labelled.mask, labelled.bright])
+            patch, patch_planes = augmented_patch(labelled.image, planes, patch_size, rng, augment)
+            mask = patch_planes[..., 0]
+            bright.append(patch_planes[..., 1])
         patches.append(patch)
         masks.append(mask)
-    return to_tensor_batch(patches, masks)
+    return to_tensor_batch(patches, masks, bright)
 
 
 def validation_batches(images: Sequence[LabelledImage], *, patch_size: int, max_patches: int,
@@ -198,7 +216,8 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
                              seed=seed * 100003 + index, jpeg_quality=int(rng.integers(70, 96)))
         sample = CausticSample(sample_id=f"synth_{index:05d}", split="synthetic", image_path=_NO_PATH,
                                mask_path=_NO_PATH, family=family)
-        images.append(LabelledImage(image=frame.image, mask=frame.mask > 0, sample=sample))
+        images.append(LabelledImage(image=frame.image, mask=frame.mask > 0, sample=sample,
+                                    bright=frame.bright_object_mask & (frame.mask == 0)))
         if progress:
             progress(index + 1, count)
     return images

@@ -31,6 +31,9 @@ class TrainConfig:
 
     ``lr_drop_fraction`` is when the learning rate drops to a tenth, as a share of the
     training (the paper: after epoch 20 of 30); with a budget, a share of the budget.
+    ``bright_weight`` multiplies the BCE on bright non-caustic object pixels, where the
+    images know them (the synthetic world's white stones, shells and targets): a brightness
+    cue alone flags them, and they are few, so without the weight the loss barely sees them.
     """
 
     architecture: str = "causticnet"
@@ -44,6 +47,7 @@ class TrainConfig:
     samples_per_epoch: int = 10_000
     budget_minutes: float | None = None
     dice_weight: float = 0.0
+    bright_weight: float = 1.0
     validate_every: int = 100
     validation_patches: int = 600
     seed: int = 0
@@ -60,6 +64,7 @@ class TrainConfig:
             (self.samples_per_epoch >= self.batch_size, "samples per epoch must be >= the batch size"),
             (self.budget_minutes is None or self.budget_minutes > 0, "budget minutes must be > 0"),
             (self.dice_weight >= 0, f"dice weight must be >= 0, got {self.dice_weight}"),
+            (self.bright_weight >= 1, f"bright weight must be >= 1, got {self.bright_weight}"),
             (self.validate_every >= 1, "validate-every must be >= 1"),
             (self.threads >= 0, f"threads must be >= 0, got {self.threads}"),
             (0.0 < self.lr_drop_fraction <= 1.0, "the lr drop must come within training (fraction in (0, 1])"),
@@ -123,15 +128,17 @@ def _device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def segmentation_loss(output: torch.Tensor, target: torch.Tensor, dice_weight: float) -> torch.Tensor:
+def segmentation_loss(output: torch.Tensor, target: torch.Tensor, dice_weight: float,
+                      pixel_weight: torch.Tensor | None = None) -> torch.Tensor:
     """BCE on the caustic logit (= 2-class cross-entropy) plus ``dice_weight`` x soft Dice loss.
 
     Args:
         output: ``(N, 1 or 2, H, W)`` network output.
         target: ``(N, 1, H, W)`` float 0/1.
+        pixel_weight: optional ``(N, 1, H, W)`` BCE weight per pixel.
     """
     logit = caustic_logit(output)
-    loss = F.binary_cross_entropy_with_logits(logit, target)
+    loss = F.binary_cross_entropy_with_logits(logit, target, weight=pixel_weight)
     if dice_weight > 0:
         probability = torch.sigmoid(logit)
         overlap = (probability * target).sum(dim=(1, 2, 3))
@@ -236,7 +243,10 @@ def train(config: TrainConfig, training: ImagePool | Sequence[LabelledImage],
         batch = random_batch(images, batch_size=config.batch_size, patch_size=config.patch_size, rng=rng,
                              augment=augment)
         output = model(batch.images.to(device))
-        loss = segmentation_loss(output, batch.masks.to(device), config.dice_weight)
+        pixel_weight = None
+        if config.bright_weight > 1 and batch.bright is not None:
+            pixel_weight = (1.0 + (config.bright_weight - 1.0) * batch.bright).to(device)
+        loss = segmentation_loss(output, batch.masks.to(device), config.dice_weight, pixel_weight)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

@@ -59,3 +59,34 @@ def test_out_of_range_hyper_parameters_are_config_errors(toy_dataset: Path) -> N
         train(TrainConfig(batch_size=1), images, images)
     with pytest.raises(ConfigError, match="cuda|device"):
         train(TrainConfig(device="tpu"), images, images)
+
+
+def test_bright_planes_follow_the_patch_geometry_and_weigh_the_loss(toy_dataset: Path) -> None:
+    import dataclasses
+
+    import torch
+
+    from caustic_ros.train.data import random_batch
+    from caustic_ros.train.trainer import segmentation_loss
+
+    labelled = load_sample(find_samples(toy_dataset)[0])
+    # A bright plane equal to the mask must come out of every flip, rotation and zoom equal to it.
+    twin = dataclasses.replace(labelled, bright=labelled.mask.copy())
+    batch = random_batch([twin], batch_size=6, patch_size=64, rng=np.random.default_rng(3), augment=AugmentConfig())
+    assert batch.bright is not None and batch.bright.shape == batch.masks.shape
+    assert torch.equal(batch.bright, batch.masks) and batch.masks.sum() > 0
+    # Images without a bright plane get an all-zero one, so batches can mix both.
+    plain = random_batch([labelled, twin], batch_size=8, patch_size=64, rng=np.random.default_rng(4),
+                         augment=AugmentConfig.none())
+    assert plain.bright is not None and plain.bright.shape == plain.masks.shape
+
+    # A confident false positive costs more where the pixel is a bright object.
+    logit = torch.full((1, 1, 4, 4), 3.0)
+    target = torch.zeros_like(logit)
+    bright = torch.zeros_like(logit)
+    bright[..., :2, :] = 1.0
+    plain_loss = segmentation_loss(logit, target, 0.0)
+    weighted = segmentation_loss(logit, target, 0.0, 1.0 + 4.0 * bright)
+    assert float(weighted) == pytest.approx(3.0 * float(plain_loss), rel=1e-5)
+    with pytest.raises(ConfigError, match="bright weight"):
+        TrainConfig(bright_weight=0.5).validate()
