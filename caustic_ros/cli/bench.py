@@ -19,11 +19,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from caustic_ros.cli.sizes import image_sizes
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("bench", help="measure mask-stage speed against FCN-ResNet101")
     parser.add_argument("--model", default="", help="ONNX model (default: the shipped one)")
-    parser.add_argument("--sizes", default="640x480,1280x960", help="comma-separated WxH list")
+    parser.add_argument("--sizes", type=image_sizes, default=[(640, 480), (1280, 960)],
+                        help="comma-separated WxH list")
     parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads")
     parser.add_argument("--frames", type=int, default=30, help="timed frames per size")
     parser.add_argument("--baseline", default="fcn_resnet101", help="paper architecture to compare with, "
@@ -33,21 +36,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-live", action="store_true", help="skip the live node run (memory, rate over DDS)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     parser.set_defaults(func=run)
-
-
-def parse_sizes(text: str) -> list[tuple[int, int]]:
-    from caustic_ros.errors import ConfigError
-
-    sizes = []
-    for item in text.split(","):
-        try:
-            width, height = (int(v) for v in item.lower().split("x"))
-        except ValueError:
-            raise ConfigError(f"size must look like 640x480, got {item!r}") from None
-        if width < 16 or height < 16:
-            raise ConfigError(f"size too small: {item}")
-        sizes.append((width, height))
-    return sizes
 
 
 def matmul_gflops(n: int = 2048, repeats: int = 5) -> float:
@@ -101,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     header = typestore.types["std_msgs/msg/Header"](
         stamp=typestore.types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="cam")
 
-    sizes = parse_sizes(args.sizes)
+    sizes = args.sizes
     results: dict[str, object] = {}
     gemm = matmul_gflops()
     results["matmul_gflops"] = gemm

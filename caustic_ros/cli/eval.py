@@ -12,6 +12,8 @@ import json
 import math
 from pathlib import Path
 
+from caustic_ros.cli.sizes import image_size
+
 #: Metadata key under which ``caustic-ros train`` records the synthetic families it used.
 TRAIN_FAMILIES_KEY = "caustic_ros.train.families"
 #: Seeds of evaluation scenes start here, far from any training seed.
@@ -32,7 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--families", default="", help="comma-separated scene families "
                         "(default: those the model was not trained on)")
     parser.add_argument("--frames", type=int, default=12, help="frames per family")
-    parser.add_argument("--size", default="640x480", help="frame size WxH")
+    parser.add_argument("--size", type=image_size, default=(640, 480), help="frame size WxH")
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
     parser.add_argument("--threshold", type=float, default=0.5, help="probability threshold of the model")
     parser.add_argument("--threads", type=int, default=2)
@@ -137,14 +139,13 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
 def run(args: argparse.Namespace) -> int:
     import cv2
 
-    from caustic_ros.cli.bench import parse_sizes
     from caustic_ros.core.metrics import ConfusionCounts
     from caustic_ros.core.segmentation import OnnxSegmenter, ThresholdSegmenter
     from caustic_ros.core.visualize import contact_sheet, overlay_mask
     from caustic_ros.errors import ConfigError
     from caustic_ros.synth.seabed import SCENE_FAMILIES
 
-    ((width, height),) = parse_sizes(args.size)
+    width, height = args.size
     if args.cross_family:
         return run_cross_family(args, width, height)
     model = OnnxSegmenter(args.model or None, threads=args.threads)

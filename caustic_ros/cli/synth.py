@@ -11,16 +11,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from caustic_ros.cli.sizes import image_size
 from caustic_ros.errors import ConfigError
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(part) for part in text.lower().split("x"))
-    except ValueError:
-        msg = f"size must be WIDTHxHEIGHT, e.g. 512x384, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    return width, height
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -31,7 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--families", default="", help="comma-separated scene families (default: all); "
                         "with --bag the first one is used")
     parser.add_argument("--count", type=int, default=70, help="images in the dataset (families in turn)")
-    parser.add_argument("--size", type=_size, default=None, help="WIDTHxHEIGHT (default 512x384, bags 640x480)")
+    parser.add_argument("--size", type=image_size, default=None, help="WIDTHxHEIGHT (default 512x384, bags 640x480)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--split", default="train", help="dataset sub-directory")
     parser.add_argument("--frames-per-scene", type=int, default=4, help="dataset frames drawn from each scene")

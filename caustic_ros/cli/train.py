@@ -6,6 +6,7 @@ import argparse
 import shlex
 from pathlib import Path
 
+from caustic_ros.cli.sizes import image_size
 from caustic_ros.errors import ConfigError
 
 
@@ -19,7 +20,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--synthetic", default="", metavar="FAMILIES",
                         help="also train on frames of the synthetic world: comma-separated families or 'all'")
     parser.add_argument("--synthetic-frames", type=int, default=210, help="synthetic training frames to render")
-    parser.add_argument("--synthetic-size", default="384x288", metavar="WxH", help="synthetic frame size")
+    parser.add_argument("--synthetic-size", type=image_size, default=(384, 288), metavar="WxH",
+                        help="synthetic frame size")
     parser.add_argument("--arch", default="causticnet", help="architecture (see caustic_ros.train.architectures)")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--budget-minutes", type=float, default=None,
@@ -44,17 +46,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     parser.set_defaults(func=run)
 
-
-def _parse_size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        msg = f"size must look like 384x288, got {text!r}"
-        raise ConfigError(msg) from None
-    if width < 64 or height < 64:
-        msg = f"synthetic size must be at least 64x64, got {text}"
-        raise ConfigError(msg)
-    return width, height
 
 
 def run(args: argparse.Namespace) -> int:
@@ -112,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
 
         families = SCENE_FAMILIES if args.synthetic == "all" else tuple(
             name.strip() for name in args.synthetic.split(",") if name.strip())
-        size = _parse_size(args.synthetic_size)
+        size = args.synthetic_size
         val_count = max(len(families), round(args.synthetic_frames * args.val_fraction))
         print(f"synthetic: rendering {args.synthetic_frames} + {val_count} frames of {', '.join(families)} "
               f"at {size[0]}x{size[1]}", flush=True)
@@ -170,7 +161,7 @@ def _command_line(args: argparse.Namespace) -> str:
         parts += ["--data", *(str(root) for root in args.data)]
     if args.synthetic:
         parts += ["--synthetic", args.synthetic, "--synthetic-frames", str(args.synthetic_frames),
-                  "--synthetic-size", args.synthetic_size]
+                  "--synthetic-size", "{}x{}".format(*args.synthetic_size)]
     parts += ["--arch", args.arch, "--epochs", str(args.epochs), "--lr", str(args.lr), "--batch-size",
               str(args.batch_size), "--patch-size", str(args.patch_size), "--samples-per-epoch",
               str(args.samples_per_epoch), "--dice", str(args.dice), "--bright-weight", str(args.bright_weight),
