@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shlex
 from pathlib import Path
 
@@ -121,7 +122,9 @@ def run(args: argparse.Namespace) -> int:
         v = entry.validation
         print(f"iter {entry.iteration:6d} epoch {entry.epoch:5.2f} {entry.seconds / 60:5.1f} min lr {entry.learning_rate:g} "
               f"loss {entry.train_loss:.4f} | val loss {v.loss:.4f} acc {100 * v.accuracy:.2f} % "
-              f"caustic F1 {100 * v.caustic_f1:.2f} % (P {100 * v.precision:.1f} R {100 * v.recall:.1f})", flush=True)
+              f"caustic F1 {100 * v.caustic_f1:.2f} % (P {100 * v.precision:.1f} R {100 * v.recall:.1f})"
+              + ("" if math.isnan(v.bright_false_positive) else f" bright flagged {100 * v.bright_false_positive:.1f} %"),
+              flush=True)
 
     augment = AugmentConfig.none() if args.no_augment else AugmentConfig()
     result = train(config, training, validation_images, augment=augment, log=log)  # type: ignore[arg-type]

@@ -157,22 +157,27 @@ def validation_batches(images: Sequence[LabelledImage], *, patch_size: int, max_
 
     Images smaller than a patch are enlarged to fit.
     """
-    patches, masks = [], []
+    patches, masks, bright = [], [], []
     for labelled in images:
         image, mask = labelled.image, labelled.mask
+        objects = labelled.bright if labelled.bright is not None else np.zeros_like(mask)
         if min(mask.shape) < patch_size:
             scale = patch_size / min(mask.shape)
             size = (max(patch_size, round(mask.shape[1] * scale)), max(patch_size, round(mask.shape[0] * scale)))
             image = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
             mask = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+            objects = cv2.resize(objects.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
         for corner in sliding_window_corners(0, *mask.shape, size=patch_size, stride=patch_size):
-            patches.append(image[corner.y:corner.y + patch_size, corner.x:corner.x + patch_size])
-            masks.append(mask[corner.y:corner.y + patch_size, corner.x:corner.x + patch_size])
+            window = (slice(corner.y, corner.y + patch_size), slice(corner.x, corner.x + patch_size))
+            patches.append(image[window])
+            masks.append(mask[window])
+            bright.append(objects[window])
     if len(patches) > max_patches:
         keep = np.sort(np.random.default_rng([seed, 0x7A1]).permutation(len(patches))[:max_patches])
         patches = [patches[i] for i in keep]
         masks = [masks[i] for i in keep]
-    return [to_tensor_batch(patches[i:i + batch_size], masks[i:i + batch_size])
+        bright = [bright[i] for i in keep]
+    return [to_tensor_batch(patches[i:i + batch_size], masks[i:i + batch_size], bright[i:i + batch_size])
             for i in range(0, len(patches), batch_size)]
 
 

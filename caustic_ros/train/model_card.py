@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from pathlib import Path
 
@@ -41,6 +42,8 @@ def write_model_card(path: str | os.PathLike[str], *, model_file: str, config: T
         f"| accuracy | {100 * final.accuracy:.2f} % |",
         f"| precision / recall | {100 * final.precision:.2f} % / {100 * final.recall:.2f} % |",
         f"| loss | {final.loss:.4f} |",
+        *([] if math.isnan(final.bright_false_positive) else
+          [f"| bright non-caustic objects flagged | {100 * final.bright_false_positive:.2f} % |"]),
         "",
         "## Recipe",
         "",
@@ -48,11 +51,16 @@ def write_model_card(path: str | os.PathLike[str], *, model_file: str, config: T
         "|---|---|",
     ]
     lines += [f"| {field.name} | {getattr(config, field.name)} |" for field in dataclasses.fields(config)]
-    lines += ["", "## Training log", "", "| iteration | epoch | minutes | lr | train loss | val loss | val acc | val caustic F1 |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "## Training log", "", "| iteration | epoch | minutes | lr | train loss | val loss | val acc | val caustic F1 "
+              "| val bright flagged |", "|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {e.iteration} | {e.epoch:.2f} | {e.seconds / 60:.1f} | {e.learning_rate:g} | {e.train_loss:.4f} | "
-              f"{e.validation.loss:.4f} | {100 * e.validation.accuracy:.2f} | {100 * e.validation.caustic_f1:.2f} |"
+              f"{e.validation.loss:.4f} | {100 * e.validation.accuracy:.2f} | {100 * e.validation.caustic_f1:.2f} | "
+              f"{_percent(e.validation.bright_false_positive)} |"
               for e in result.history]
     out = Path(path)
     out.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return out
+
+
+def _percent(value: float) -> str:
+    return "-" if math.isnan(value) else f"{100 * value:.2f}"

@@ -80,7 +80,11 @@ class TrainConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ValidationMetrics:
-    """Pixel metrics on the validation patches at probability 0.5 (paper Table 1)."""
+    """Pixel metrics on the validation patches at probability 0.5 (paper Table 1).
+
+    ``bright_false_positive`` is the share of bright non-caustic object pixels flagged as
+    caustic (NaN when the validation images know no bright objects).
+    """
 
     loss: float
     accuracy: float
@@ -88,6 +92,7 @@ class ValidationMetrics:
     non_caustic_f1: float
     precision: float
     recall: float
+    bright_false_positive: float = float("nan")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,6 +157,7 @@ def evaluate(model: torch.nn.Module, batches: Sequence[PatchBatch], device: torc
     """Loss, accuracy and F1 of ``model`` on fixed batches (model left in eval mode)."""
     model.eval()
     tp = fp = fn = tn = 0
+    bright_flagged = bright_total = 0
     loss_sum, count = 0.0, 0
     with torch.no_grad():
         for batch in batches:
@@ -165,6 +171,10 @@ def evaluate(model: torch.nn.Module, batches: Sequence[PatchBatch], device: torc
             fp += int((predicted & ~truth).sum())
             fn += int((~predicted & truth).sum())
             tn += int((~predicted & ~truth).sum())
+            if batch.bright is not None:
+                objects = batch.bright.to(device) > 0.5
+                bright_flagged += int((predicted & objects).sum())
+                bright_total += int(objects.sum())
     precision = tp / max(tp + fp, 1)
     recall = tp / max(tp + fn, 1)
     return ValidationMetrics(
@@ -174,6 +184,7 @@ def evaluate(model: torch.nn.Module, batches: Sequence[PatchBatch], device: torc
         non_caustic_f1=2 * tn / max(2 * tn + fn + fp, 1),
         precision=precision,
         recall=recall,
+        bright_false_positive=bright_flagged / bright_total if bright_total else float("nan"),
     )
 
 

@@ -90,3 +90,33 @@ def test_bright_planes_follow_the_patch_geometry_and_weigh_the_loss(toy_dataset:
     assert float(weighted) == pytest.approx(3.0 * float(plain_loss), rel=1e-5)
     with pytest.raises(ConfigError, match="bright weight"):
         TrainConfig(bright_weight=0.5).validate()
+
+
+def test_validation_scores_bright_objects_where_the_images_know_them(toy_dataset: Path) -> None:
+    import dataclasses
+    import math
+
+    import torch
+
+    from caustic_ros.train.architectures import build_model, caustic_logit
+    from caustic_ros.train.data import validation_batches
+    from caustic_ros.train.trainer import evaluate
+
+    labelled = load_sample(find_samples(toy_dataset)[0])
+    # Every non-caustic pixel is a bright object: the flagged share is the false-positive rate.
+    marked = dataclasses.replace(labelled, bright=~labelled.mask)
+    torch.manual_seed(0)
+    model = build_model("causticnet").eval()
+    device = torch.device("cpu")
+    plain = evaluate(model, validation_batches([labelled], patch_size=64, max_patches=8, batch_size=4, seed=0), device)
+    batches = validation_batches([marked], patch_size=64, max_patches=8, batch_size=4, seed=0)
+    scored = evaluate(model, batches, device)
+    assert math.isnan(plain.bright_false_positive)
+    flagged = negatives = 0
+    with torch.no_grad():
+        for batch in batches:
+            predicted = caustic_logit(model(batch.images)) >= 0
+            flagged += int((predicted & (batch.masks < 0.5)).sum())
+            negatives += int((batch.masks < 0.5).sum())
+    assert negatives > 0
+    assert scored.bright_false_positive == pytest.approx(flagged / negatives)
