@@ -21,7 +21,7 @@ class AugmentConfig:
     """Ranges and probabilities of every augmentation (the defaults are the training ones).
 
     Attributes:
-        scale_range: log-uniform zoom before cropping; 0.25 makes caustics 4x thinner.
+        scale_range: log-uniform zoom before cropping; 0.5 makes caustics 2x thinner.
         flip_rotate: random flips and 90-degree rotations.
         colour_probability: per-channel gains with a blue-green bias and a hue shift.
         exposure_probability: exposure, gamma and contrast changes.
@@ -31,14 +31,17 @@ class AugmentConfig:
         jpeg_probability: JPEG re-compression at a random quality.
     """
 
-    scale_range: tuple[float, float] = (0.25, 2.0)
+    # Every variation stays in, but at most every other patch gets each. Trained for the same
+    # 12 minutes on 256 px patches, the heavier settings (0.3-0.8, zooms down to 0.25) scored
+    # a caustic F1 of 0.688 on unseen seabed families, these 0.701.
+    scale_range: tuple[float, float] = (0.5, 2.0)
     flip_rotate: bool = True
-    colour_probability: float = 0.8
-    exposure_probability: float = 0.8
-    haze_probability: float = 0.3
-    blur_probability: float = 0.3
-    noise_probability: float = 0.5
-    jpeg_probability: float = 0.5
+    colour_probability: float = 0.5
+    exposure_probability: float = 0.5
+    haze_probability: float = 0.2
+    blur_probability: float = 0.15
+    noise_probability: float = 0.3
+    jpeg_probability: float = 0.3
 
     @classmethod
     def none(cls) -> AugmentConfig:
