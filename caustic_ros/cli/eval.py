@@ -103,6 +103,7 @@ def score_families(segmenters: dict, families: tuple[str, ...], frames: int, wid
 
 def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
     from caustic_ros.cli import main as cli_main
+    from caustic_ros.cli.train import SHIPPED_RECIPE
     from caustic_ros.core.segmentation import OnnxSegmenter, ThresholdSegmenter
     from caustic_ros.errors import ConfigError
 
@@ -112,7 +113,7 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
         model_path = args.work_dir / f"split{index}.onnx"
         print(f"split {index}: training on {', '.join(train_families)} for {args.train_minutes:g} min", flush=True)
         status = cli_main(["train", "--synthetic", ",".join(train_families), "--synthetic-frames",
-                           str(args.train_frames), "--budget-minutes", str(args.train_minutes), "--dice", "0.5",
+                           str(args.train_frames), "--budget-minutes", str(args.train_minutes), *SHIPPED_RECIPE,
                            "--threads", str(args.threads), "--validate-every", "1000000", "--seed", str(index),
                            "--output", str(model_path), "--overwrite"])
         if status != 0:

@@ -11,6 +11,12 @@ from caustic_ros.cli.sizes import image_size
 from caustic_ros.errors import ConfigError
 
 
+#: The options the shipped model was trained with beyond the paper's defaults (the model card
+#: has its whole command); ``caustic-ros eval --cross-family`` trains its split models with them.
+SHIPPED_RECIPE = ("--patch-size", "288", "--batch-size", "12", "--samples-per-epoch", "2000", "--dice", "0.5",
+                  "--bright-weight", "24")
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "train", help="train a segmentation network (paper recipe) and export ONNX + model card",
