@@ -27,4 +27,4 @@ def image_size(text: str) -> tuple[int, int]:
 
 def image_sizes(text: str) -> list[tuple[int, int]]:
     """``"640x480,1280x960"`` -> ``[(640, 480), (1280, 960)]``."""
-    return [image_size(item) for item in text.split(",") if item.strip()] or [image_size(text)]
+    return [image_size(item) for item in text.split(",")]
