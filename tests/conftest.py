@@ -47,18 +47,20 @@ def cli() -> Callable[..., subprocess.CompletedProcess[str]]:
 
 
 def write_brightness_model(path: Path, *, output: str = "probability", gain: float = 30.0,
-                           metadata: dict[str, str] | None = None) -> Path:
+                           metadata: dict[str, str] | None = None,
+                           channel_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> Path:
     """A real ONNX segmenter following the model contract: ``sigmoid(gain * (mean colour - 0.5))``.
 
     Bright pixels come out caustic, dark ones clean; ``output`` picks the contract's
-    output kind (``probability``, ``logit`` or ``logits2``).
+    output kind (``probability``, ``logit`` or ``logits2``). ``channel_weights`` weigh
+    the input channels in the model's own colour order (they sum to 3 for a plain mean).
     """
     import onnx
     from onnx import TensorProto, helper
 
     from caustic_ros.core.model_contract import ModelContract
 
-    weight = helper.make_tensor("w", TensorProto.FLOAT, [1, 3, 1, 1], [gain / 3.0] * 3)
+    weight = helper.make_tensor("w", TensorProto.FLOAT, [1, 3, 1, 1], [gain * w / 3.0 for w in channel_weights])
     bias = helper.make_tensor("b", TensorProto.FLOAT, [1], [-gain / 2.0])
     nodes = [helper.make_node("Conv", ["image", "w", "b"], ["logit"])]
     if output == "probability":

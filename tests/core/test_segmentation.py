@@ -30,6 +30,26 @@ def test_onnx_segmenter_reads_every_output_kind_the_contract_allows(brightness_m
     assert prob[:, :32].max() < 0.2 and prob[:, 32:].min() > 0.8
 
 
+@pytest.mark.parametrize("color_order", ["rgb", "bgr"])
+def test_input_follows_the_contract_colour_order_and_scale(brightness_model, color_order: str) -> None:
+    # The model sees only its first channel: red for an RGB model, blue for a BGR one.
+    path = brightness_model("m.onnx", channel_weights=(3.0, 0.0, 0.0),
+                            metadata={"caustic_ros.color_order": color_order})
+    segmenter = OnnxSegmenter(path, threads=1)
+    image = np.zeros((8, 8, 3), np.uint8)
+    image[:, :4, 2] = 255          # red in BGR
+    image[:, 4:, 0] = 255          # blue in BGR
+    prob = segmenter.probability(image)
+    red_caustic = color_order == "rgb"
+    assert bool(prob[:, :4].min() > 0.99) == red_caustic
+    assert bool(prob[:, 4:].min() > 0.99) != red_caustic
+    # pixel / 255: a first channel at 128/255 sits just above the model's 0.5 switch point.
+    image[:] = 0
+    image[..., 2 if red_caustic else 0] = 128
+    expected = 1.0 / (1.0 + np.exp(-30.0 * (128 / 255 - 0.5)))
+    assert np.allclose(segmenter.probability(image), expected, atol=1e-4)
+
+
 def test_sliding_window_averages_to_the_full_frame_result_for_a_pointwise_model(brightness_model) -> None:
     path = brightness_model("m.onnx")
     image = np.random.default_rng(0).integers(0, 255, (150, 290, 3), np.uint8)
