@@ -142,10 +142,11 @@ def run(args: argparse.Namespace) -> int:
     results["sizes"] = rows
 
     if not args.no_replay:
-        results["replay"] = _replay_throughput(args.model, args.threads)
+        results["replay"] = _replay_throughput(args.model)
         replay = results["replay"]
         print(f"replay through the mask stage: {replay['stereo_fps']:.1f} stereo frames/s "
-              f"({replay['frames']} stereo frames 640x480 jpeg; target >= 20)")
+              f"({replay['frames']} stereo frames 640x480 jpeg, replay defaults: {replay['workers']} workers x "
+              f"{replay['threads']} onnxruntime threads; target >= 20)")
     if not args.no_live:
         live = _live_node_run(args.model, args.threads)
         results["live_node"] = live
@@ -204,21 +205,23 @@ def _baseline(name: str, width: int, height: int, threads: int, frames: int, ima
             "baseline_achieved_gflops": flops / median / 1e9}
 
 
-def _replay_throughput(model: str, threads: int) -> dict:
-    from caustic_ros.pipeline.replay import ReplayConfig, replay_bag
+def _replay_throughput(model: str) -> dict:
+    """``caustic-ros replay`` as a user runs it (its default workers and threads) on a synthetic dive."""
     from caustic_ros.pipeline.mask_processor import MaskConfig
+    from caustic_ros.pipeline.replay import ReplayConfig, replay_bag
     from caustic_ros.synth.dive_bag import write_dive_bag
 
     frames = 60
+    config = ReplayConfig(mask=MaskConfig(model_path=model))
     with tempfile.TemporaryDirectory() as tmp:
         source = Path(tmp) / "dive"
         write_dive_bag(source, seed=7, frames=frames, rate_hz=10.0, size=(640, 480), compressed=True)
         start = time.perf_counter()
-        summary = replay_bag(source, Path(tmp) / "out",
-                             config=ReplayConfig(mask=MaskConfig(model_path=model, threads=threads)),
-                             progress=None)
+        summary = replay_bag(source, Path(tmp) / "out", config=config, progress=None)
         seconds = time.perf_counter() - start
-    return {"frames": frames, "seconds": seconds, "stereo_fps": frames / seconds, "summary_fps": summary.frames_per_second}
+    return {"frames": frames, "seconds": seconds, "stereo_fps": frames / seconds,
+            "summary_fps": summary.frames_per_second, "workers": summary.workers,
+            "threads": summary.mask_config.threads}
 
 
 def _live_node_run(model: str, threads: int, *, rate_hz: float = 10.0, seconds: float = 6.0) -> dict:

@@ -17,6 +17,7 @@ import collections
 import dataclasses
 import hashlib
 import json
+import os
 import sys
 import time
 from collections.abc import Iterable, Sequence
@@ -56,7 +57,9 @@ class ReplayConfig:
         overwrite: replace an existing output bag (only once the new one is complete).
         compress: zstd-compress the output's MCAP chunks.
         workers: background threads that decode and segment frames while the main
-            thread copies and writes; 0 does everything in the calling thread.
+            thread copies and writes; 0 does everything in the calling thread. With
+            several workers and ``mask.threads`` 0 each frame's inference gets
+            ``cpu_count // workers`` onnxruntime threads (see :func:`replay_mask_config`).
     """
 
     mask: MaskConfig = dataclasses.field(default_factory=MaskConfig)
@@ -64,7 +67,7 @@ class ReplayConfig:
     input_transport: str = "auto"
     overwrite: bool = False
     compress: bool = True
-    workers: int = 1
+    workers: int = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,6 +114,7 @@ class ReplaySummary:
     model_name: str
     model_sha256: str | None
     mask_config: MaskConfig
+    workers: int
     warnings: tuple[str, ...]
 
     @property
@@ -248,6 +252,19 @@ def find_camera_streams(connections: Iterable[BagConnection], cameras: Sequence[
     return tuple(streams)
 
 
+def replay_mask_config(config: ReplayConfig) -> MaskConfig:
+    """The mask parameters a replay runs with: ``config.mask``, with its automatic thread count resolved.
+
+    Offline there is a queue of frames, so frames run side by side, one onnxruntime
+    thread each on a 2-core machine, sharing one session: small convolutions split over
+    threads wait on each other, whole frames do not (measured here: 26 stereo frames/s
+    with two workers of one thread against 21 with one worker of two).
+    """
+    if config.workers <= 1 or config.mask.threads != 0:
+        return config.mask
+    return dataclasses.replace(config.mask, threads=max(1, (os.cpu_count() or 1) // config.workers))
+
+
 def replay_bag(input_path: str | Path, output_path: str | Path, *, config: ReplayConfig,
                progress: ReplayProgress | None = None, processor: MaskProcessor | None = None) -> ReplaySummary:
     """Copy a bag and add a caustic mask for every camera frame.
@@ -280,7 +297,7 @@ def replay_bag(input_path: str | Path, output_path: str | Path, *, config: Repla
     try:
         with open_bag(input_path) as bag:
             streams = find_camera_streams(bag.connections, config.cameras, config.input_transport)
-            processor = processor or MaskProcessor(config.mask)
+            processor = processor or MaskProcessor(replay_mask_config(config))
             _refuse_output_topics_in_input(bag.connections, streams, processor.config.publish_probability)
             with BagWriter(output_path, overwrite=config.overwrite, source=input_path,
                            compress=config.compress) as writer:
@@ -293,7 +310,7 @@ def replay_bag(input_path: str | Path, output_path: str | Path, *, config: Repla
                          f"{lost} messages lost; the readable part was processed")
                 summary = _summarise(input_path, output_path, bag.format.value, bag.byte_identical, messages_in,
                                      writer.message_count, stage, damage, time.perf_counter() - start, processor,
-                                     warnings)
+                                     config.workers, warnings)
                 writer.add_file(SUMMARY_FILE_NAME, summary.to_json().encode("utf-8"))
     except BaseException:
         if progress is not None:
@@ -467,7 +484,7 @@ class _MaskStage:
 
 def _summarise(input_path: Path, output_path: Path, input_format: str, byte_identical: bool, messages_in: int,
                messages_out: int, stage: _MaskStage, damage: BagDamage | None, wall: float,
-               processor: MaskProcessor, warnings: Sequence[str]) -> ReplaySummary:
+               processor: MaskProcessor, workers: int, warnings: Sequence[str]) -> ReplaySummary:
     reports = []
     for stream in stage.streams.values():
         frames_here = stage.frames[stream.camera]
@@ -484,7 +501,7 @@ def _summarise(input_path: Path, output_path: Path, input_format: str, byte_iden
         mask_seconds_mean=stage.mask_seconds / frames if frames else None,
         mask_coverage_mean=sum(stage.coverage_sum.values()) / frames if frames else None,
         model_name=processor.segmenter.name, model_sha256=_sha256(Path(model_path)) if model_path else None,
-        mask_config=processor.config, warnings=tuple(warnings))
+        mask_config=processor.config, workers=workers, warnings=tuple(warnings))
 
 
 def _sha256(path: Path) -> str | None:
@@ -496,4 +513,4 @@ def _sha256(path: Path) -> str | None:
 
 
 __all__ = ["CameraReport", "CameraStream", "ReplayConfig", "ReplayProgress", "ReplaySummary", "TerminalProgress",
-           "find_camera_streams", "replay_bag"]
+           "find_camera_streams", "replay_bag", "replay_mask_config"]

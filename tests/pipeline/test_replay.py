@@ -19,7 +19,13 @@ from caustic_ros.errors import BagError, ConfigError
 from caustic_ros.io.bag_reader import open_bag
 from caustic_ros.io.image_codec import decode_any
 from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
-from caustic_ros.pipeline.replay import ReplayConfig, TerminalProgress, find_camera_streams, replay_bag
+from caustic_ros.pipeline.replay import (
+    ReplayConfig,
+    TerminalProgress,
+    find_camera_streams,
+    replay_bag,
+    replay_mask_config,
+)
 
 BAG_KINDS = ("rosbag2_mcap", "rosbag2_sqlite3", "bare_mcap", "bare_db3", "rosbag1")
 THRESHOLD = ReplayConfig(mask=MaskConfig(segmenter="threshold"))
@@ -107,6 +113,22 @@ def test_the_output_decodes_with_the_mcap_reader_too(recorded_bag, tmp_path):
     assert topics.count("/stereo/right/caustic_mask") == 4
 
 
+def test_frames_masked_side_by_side_are_written_as_one_thread_writes_them(recorded_bag, tmp_path):
+    recording = recorded_bag("rosbag2_mcap")
+    replay_bag(recording.path, tmp_path / "serial", config=ReplayConfig(mask=THRESHOLD.mask, workers=0))
+    summary = replay_bag(recording.path, tmp_path / "parallel", config=ReplayConfig(mask=THRESHOLD.mask, workers=3))
+    assert summary.workers == 3
+    # Same messages at the same log times (ties between an image and its mask may be stored either way).
+    assert sorted(read_output(tmp_path / "parallel")) == sorted(read_output(tmp_path / "serial"))
+
+
+def test_parallel_replay_gives_each_worker_its_share_of_the_cores_unless_threads_are_set():
+    cores = os.cpu_count() or 1
+    assert replay_mask_config(ReplayConfig(workers=2)).threads == max(1, cores // 2)
+    assert replay_mask_config(ReplayConfig(workers=1)).threads == 0          # onnxruntime's own choice
+    assert replay_mask_config(ReplayConfig(mask=MaskConfig(threads=3), workers=2)).threads == 3
+
+
 def test_the_summary_is_stored_in_the_output_and_counts_everything(recorded_bag, tmp_path):
     recording = recorded_bag("bare_mcap")
     summary = replay_bag(recording.path, tmp_path / "out", config=THRESHOLD)
@@ -117,6 +139,7 @@ def test_the_summary_is_stored_in_the_output_and_counts_everything(recorded_bag,
     assert stored["input_damaged"] is False and stored["rejected"] == 0
     assert 0.0 < stored["mask_coverage_mean"] < 1.0
     assert stored["frames_per_second"] > 0 and stored["model_name"] == "threshold"
+    assert stored["workers"] == ReplayConfig().workers
 
 
 def test_bad_images_are_skipped_counted_warned_once_per_topic_and_still_copied(recorded_bag, tmp_path):
