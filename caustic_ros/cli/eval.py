@@ -47,9 +47,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--train-minutes", type=float, default=10.0,
                         help="with --cross-family: training budget per split")
     parser.add_argument("--train-frames", type=int, default=240, help="with --cross-family: frames per split")
+    parser.add_argument("--splits", type=_split_numbers, default=None, metavar="N[,N...]",
+                        help=f"with --cross-family: which splits to run, 1..{len(CROSS_FAMILY_SPLITS)} (default: all)")
     parser.add_argument("--work-dir", type=Path, default=Path("out/cross_family"),
                         help="with --cross-family: where the split models are written")
     parser.set_defaults(func=run)
+
+
+def _split_numbers(text: str) -> tuple[int, ...]:
+    """``1,3`` -> ``(1, 3)``; anything else is an argparse usage error."""
+    try:
+        numbers = tuple(int(item) for item in text.split(","))
+    except ValueError:
+        numbers = ()
+    if not numbers or not all(1 <= n <= len(CROSS_FAMILY_SPLITS) for n in numbers):
+        msg = f"splits must be comma-separated numbers from 1 to {len(CROSS_FAMILY_SPLITS)}, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return numbers
 
 
 def held_out_families(metadata: dict[str, str], families: tuple[str, ...]) -> tuple[str, ...]:
@@ -110,6 +124,8 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
     args.work_dir.mkdir(parents=True, exist_ok=True)
     rows = []
     for index, (train_families, test_families) in enumerate(CROSS_FAMILY_SPLITS, start=1):
+        if args.splits and index not in args.splits:
+            continue
         model_path = args.work_dir / f"split{index}.onnx"
         print(f"split {index}: training on {', '.join(train_families)} for {args.train_minutes:g} min", flush=True)
         status = cli_main(["train", "--synthetic", ",".join(train_families), "--synthetic-frames",
@@ -123,18 +139,24 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
                                 args.seed)
         rows.append((train_families, test_families, counts["model"].scores(), counts["threshold"].scores()))
     print(f"{'training families':<42} {'testing families':<42} {'method':<10} {'caustic F1':>10} "
-          f"{'non-caustic F1':>15} {'accuracy':>9}")
+          f"{'non-caustic F1':>15} {'accuracy':>9} {'bright flagged':>15}")
     report = []
     for train_families, test_families, model, baseline in rows:
         for name, scores in (("model", model), ("threshold", baseline)):
             print(f"{','.join(train_families):<42} {','.join(test_families):<42} {name:<10} "
-                  f"{100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% {100 * scores.accuracy:>8.2f}%")
+                  f"{100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% {100 * scores.accuracy:>8.2f}% "
+                  f"{_percent(scores.bright_false_positive):>15}")
             report.append({"train": list(train_families), "test": list(test_families), "method": name,
                            **scores.__dict__})
     if args.json:
         args.json.write_text(json.dumps({"cross_family": report, "train_minutes": args.train_minutes,
                                          "frames_per_family": args.frames, "size": [width, height]}, indent=2))
     return 0
+
+
+def _percent(share: float) -> str:
+    """A share as ``12.3 %``; ``-`` where nothing was counted (NaN)."""
+    return "-" if math.isnan(share) else f"{100 * share:.1f} %"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -191,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
     for label, counts in [*((f, c) for f, c in per_family.items()), ("all", totals)]:
         for name, count in counts.items():
             scores = count.scores()
-            bright = "-" if math.isnan(scores.bright_false_positive) else f"{100 * scores.bright_false_positive:.1f} %"
+            bright = _percent(scores.bright_false_positive)
             print(f"{label:<28} {name:<14} {100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% "
                   f"{100 * scores.accuracy:>8.2f}% {bright:>10}")
             report["scores"].setdefault(label, {})[name] = scores.__dict__

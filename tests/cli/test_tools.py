@@ -100,3 +100,20 @@ def test_eval_cross_family_trains_one_model_per_split_and_scores_its_test_famili
     assert len(rows) == 6 and {row["method"] for row in rows} == {"model", "threshold"}
     assert all(not set(row["train"]) & set(row["test"]) for row in rows)
     assert len(list((tmp_path / "splits").glob("split*.onnx"))) == 3
+
+
+def test_eval_cross_family_runs_only_the_chosen_splits(cli, tmp_path):
+    result = cli("eval", "--cross-family", "--splits", "3", "--train-minutes", "0.05", "--train-frames", "4",
+                 "--frames", "1", "--size", "96x72", "--threads", "1", "--work-dir", str(tmp_path / "splits"),
+                 "--json", str(tmp_path / "cross.json"), timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = json.loads((tmp_path / "cross.json").read_text())["cross_family"]
+    assert {tuple(row["train"]) for row in rows} == {("mixed_bright",)}
+    assert [p.name for p in (tmp_path / "splits").glob("*.onnx")] == ["split3.onnx"]
+
+
+@pytest.mark.parametrize("splits", ["0", "4", "1,x", ""])
+def test_eval_rejects_split_numbers_outside_the_table(cli, splits):
+    result = cli("eval", "--cross-family", "--splits", splits)
+    assert result.returncode == 2 and "splits must be" in result.stderr
+    assert "Traceback" not in result.stderr
