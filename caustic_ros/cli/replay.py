@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--probability", action="store_true", help="also write <cam>/caustic_probability")
     parser.add_argument("--workers", type=int, default=2,
                         help="frames decoded and masked side by side while the bag is written (0: all in one "
-                             "thread); without --threads each gets cpu_count/workers onnxruntime threads")
+                             "thread); without --threads each gets cores/workers onnxruntime threads")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     parser.add_argument("--no-compression", action="store_true", help="store uncompressed MCAP chunks")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, only warnings and the summary line")

@@ -59,7 +59,7 @@ class ReplayConfig:
         workers: background threads that decode and segment frames while the main
             thread copies and writes; 0 does everything in the calling thread. With
             several workers and ``mask.threads`` 0 each frame's inference gets
-            ``cpu_count // workers`` onnxruntime threads (see :func:`replay_mask_config`).
+            ``usable_cores() // workers`` onnxruntime threads (see :func:`replay_mask_config`).
     """
 
     mask: MaskConfig = dataclasses.field(default_factory=MaskConfig)
@@ -262,7 +262,15 @@ def replay_mask_config(config: ReplayConfig) -> MaskConfig:
     """
     if config.workers <= 1 or config.mask.threads != 0:
         return config.mask
-    return dataclasses.replace(config.mask, threads=max(1, (os.cpu_count() or 1) // config.workers))
+    return dataclasses.replace(config.mask, threads=max(1, usable_cores() // config.workers))
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (a container's CPU set, not the host's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # platforms without affinity masks
+        return os.cpu_count() or 1
 
 
 def replay_bag(input_path: str | Path, output_path: str | Path, *, config: ReplayConfig,

@@ -123,7 +123,7 @@ def test_frames_masked_side_by_side_are_written_as_one_thread_writes_them(record
 
 
 def test_parallel_replay_gives_each_worker_its_share_of_the_cores_unless_threads_are_set():
-    cores = os.cpu_count() or 1
+    cores = len(os.sched_getaffinity(0))
     assert replay_mask_config(ReplayConfig(workers=2)).threads == max(1, cores // 2)
     assert replay_mask_config(ReplayConfig(workers=1)).threads == 0          # onnxruntime's own choice
     assert replay_mask_config(ReplayConfig(mask=MaskConfig(threads=3), workers=2)).threads == 3
