@@ -379,8 +379,8 @@ class _FrameOutcome:
 class _MaskStage:
     """Decodes camera frames, runs the processor and writes the mask messages.
 
-    With ``workers`` > 0 decoding and segmentation run in a background thread while
-    the calling thread copies messages and compresses chunks (OpenCV, numpy,
+    With ``workers`` > 0 decoding and segmentation run in that many background threads
+    while the calling thread copies messages and compresses chunks (OpenCV, numpy,
     onnxruntime and zstd release the GIL); masks are still written by the caller, in
     frame order, with their source's log time.
     """
