@@ -239,7 +239,12 @@ def _live_node_run(model: str, threads: int, *, rate_hz: float = 10.0, seconds: 
     from sensor_msgs.msg import Image
 
     from caustic_ros.io.image_codec import encode_image
+    from caustic_ros.nodes.dds_profile import apply_fastdds_profile
 
+    # The peer plays a camera driver set up as the profile asks of drivers on the node's
+    # host. Without it, 640x480 frames go in 0.5 MB shared-memory pieces, repairs arrive in
+    # bursts and the node, keeping only the newest frame, drops about one in ten.
+    apply_fastdds_profile()
     domain_id = 100 + os.getpid() % 100
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     command = [sys.executable, "-m", "caustic_ros.nodes.mask_node", "--ros-args", "-p", f"threads:={threads}"]
@@ -263,9 +268,17 @@ def _live_node_run(model: str, threads: int, *, rate_hz: float = 10.0, seconds: 
     peak_rss = 0
     sent = 0
     try:
+        # Both directions must be matched before the clock starts: masks published before the
+        # peer's subscriptions are matched are not delivered (volatile durability), which would
+        # count start-up discovery as lost frames.
         deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline and not all(p.get_subscription_count() for p in publishers.values()):
+        while time.monotonic() < deadline and not (
+                all(p.get_subscription_count() for p in publishers.values())
+                and all(peer.count_publishers(f"{cam}/caustic_mask") for cam in cameras)):
             executor.spin_once(timeout_sec=0.1)
+        settle_discovery = time.monotonic() + 1.0
+        while time.monotonic() < settle_discovery:
+            executor.spin_once(timeout_sec=0.05)
         start = time.monotonic()
         end = start + seconds
         next_frame = start
