@@ -20,7 +20,11 @@ caustic_mask_node:
     threads: 0
     # true: 128 px tiles, stride 32, averaged (paper Sec. 4.1.1); slower, finer borders.
     sliding_window: false
-    # Resize before inference (0.05..4); 0.5 is about 4x faster at 1280x960.
+    # The network runs on the image resized to this longer side in px (0 = the camera's
+    # own size). The shipped model scores best at 640 whatever the camera's resolution,
+    # and a 1280x960 camera is masked about 4x faster than at its own size.
+    inference_long_side: 640
+    # A further resize factor on that working size (0.05..4); 0.5 is about 3x faster.
     inference_scale: 1.0
     # Also publish <cam>/caustic_probability (mono8, 0..255).
     publish_probability: false

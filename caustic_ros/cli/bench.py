@@ -29,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="comma-separated WxH list")
     parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads")
     parser.add_argument("--frames", type=int, default=30, help="timed frames per size")
+    parser.add_argument("--long-side", type=int, default=None, metavar="PX",
+                        help="working size of the mask stage as configured (default: the mask stage's default); "
+                             "the stage is also timed at each frame's own size")
     parser.add_argument("--baseline", default="fcn_resnet101", help="paper architecture to compare with, "
                         "or 'none'")
     parser.add_argument("--baseline-frames", type=int, default=2)
@@ -79,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from rosbags.typesys import Stores, get_typestore
 
-    from caustic_ros.core.segmentation import OnnxSegmenter
+    from caustic_ros.core.segmentation import DEFAULT_INFERENCE_LONG_SIDE, OnnxSegmenter
     from caustic_ros.io.image_codec import decode_compressed, decode_image, encode_compressed, encode_image
     from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
 
@@ -95,10 +98,15 @@ def run(args: argparse.Namespace) -> int:
     results["matmul_gflops"] = gemm
     print(f"machine: float32 matrix multiply {gemm:.1f} GFLOP/s (numpy BLAS, 2048x2048)")
 
-    processor = MaskProcessor(MaskConfig(model_path=args.model, threads=args.threads))
-    segmenter = processor.segmenter
-    assert isinstance(segmenter, OnnxSegmenter)
-    print(f"model: {segmenter.path.name} ({segmenter.contract.architecture}), {args.threads} threads")
+    long_side = DEFAULT_INFERENCE_LONG_SIDE if args.long_side is None else args.long_side
+    processor = MaskProcessor(MaskConfig(model_path=args.model, threads=args.threads, inference_long_side=long_side))
+    # The network-to-network comparison runs both at the frame's own size.
+    native = MaskProcessor(MaskConfig(model_path=args.model, threads=args.threads, inference_long_side=0))
+    segmenter = native.segmenter
+    assert isinstance(segmenter, OnnxSegmenter) and isinstance(processor.segmenter, OnnxSegmenter)
+    working = f"longer side {long_side} px" if long_side else "each frame's own size"
+    print(f"model: {segmenter.path.name} ({segmenter.contract.architecture}), {args.threads} threads; "
+          f"mask stage as configured runs the network at {working}")
     flops_counter = _flops_counter()
 
     rows = []
@@ -111,24 +119,28 @@ def run(args: argparse.Namespace) -> int:
         fmt, payload = encode_compressed(image, "jpeg", quality=90)
         jpeg_msg = compressed_type(header=header, format=fmt, data=np.frombuffer(payload, np.uint8))
 
-        def stage_raw() -> None:
-            encode_image(processor.process(decode_image(raw_msg)).mask, "mono8")
+        def stage_fps(stage: MaskProcessor) -> tuple[float, float]:
+            raw = time_calls(lambda: encode_image(stage.process(decode_image(raw_msg)).mask, "mono8"), args.frames)
+            jpeg = time_calls(lambda: encode_image(stage.process(decode_compressed(jpeg_msg)).mask, "mono8"),
+                              args.frames)
+            return 1.0 / statistics.median(raw), 1.0 / statistics.median(jpeg)
 
-        def stage_jpeg() -> None:
-            encode_image(processor.process(decode_compressed(jpeg_msg)).mask, "mono8")
-
-        def inference_only() -> None:
-            segmenter.probability(image)
-
-        raw_times = time_calls(stage_raw, args.frames)
-        jpeg_times = time_calls(stage_jpeg, args.frames)
-        infer_times = time_calls(inference_only, args.frames)
+        working_width, working_height = processor.segmenter.working_size(width, height)
+        stage_raw_fps, stage_jpeg_fps = stage_fps(processor)
+        if (working_width, working_height) == (width, height):
+            native_raw_fps, native_jpeg_fps = stage_raw_fps, stage_jpeg_fps
+        else:
+            native_raw_fps, native_jpeg_fps = stage_fps(native)
+        infer_times = time_calls(lambda: segmenter.probability(image), args.frames)
         flops = flops_counter(segmenter.path, width, height) if flops_counter else float("nan")
         infer_median = statistics.median(infer_times)
         row = {
             "size": f"{width}x{height}",
-            "stage_raw_fps": 1.0 / statistics.median(raw_times),
-            "stage_jpeg_fps": 1.0 / statistics.median(jpeg_times),
+            "working_size": f"{working_width}x{working_height}",
+            "stage_raw_fps": stage_raw_fps,
+            "stage_jpeg_fps": stage_jpeg_fps,
+            "native_stage_raw_fps": native_raw_fps,
+            "native_stage_jpeg_fps": native_jpeg_fps,
             "inference_ms": 1e3 * infer_median,
             "gflops_per_frame": flops / 1e9,
             "achieved_gflops": flops / infer_median / 1e9,
@@ -163,7 +175,11 @@ def _print_row(row: dict, baseline: str) -> None:
     target = targets.get(row["size"])
     target_text = f" (target >= {target:g})" if target else ""
     print(f"{row['size']}: mask stage {row['stage_raw_fps']:.1f} frames/s from Image bgr8, "
-          f"{row['stage_jpeg_fps']:.1f} frames/s from JPEG{target_text}; inference {row['inference_ms']:.1f} ms, "
+          f"{row['stage_jpeg_fps']:.1f} frames/s from JPEG{target_text}, network at {row['working_size']}")
+    if row["working_size"] != row["size"]:
+        print(f"{row['size']}: mask stage at the frame's own size {row['native_stage_raw_fps']:.1f} frames/s "
+              f"from Image bgr8, {row['native_stage_jpeg_fps']:.1f} frames/s from JPEG{target_text}")
+    print(f"{row['size']}: network at the frame's own size {row['inference_ms']:.1f} ms, "
           f"{row['gflops_per_frame']:.2f} GFLOP/frame, {row['achieved_gflops']:.1f} GFLOP/s achieved")
     if "baseline_ms" in row:
         print(f"{row['size']}: {baseline} {row['baseline_ms']:.0f} ms/frame, "
@@ -196,7 +212,7 @@ def _baseline(name: str, width: int, height: int, threads: int, frames: int, ima
         # Random weights: only the cost matters here, and no pretrained weights can be fetched.
         export_onnx(build_model(name).eval(), path, contract=architecture_info(name).contract(),
                     sample_size=(height, width))
-        segmenter = OnnxSegmenter(path, threads=threads)
+        segmenter = OnnxSegmenter(path, threads=threads, inference_long_side=0)
         times = time_calls(lambda: segmenter.probability(image), frames)
         flops_counter = _flops_counter()
         flops = flops_counter(path, width, height) if flops_counter else float("nan")

@@ -38,6 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE)
     parser.add_argument("--threshold", type=float, default=0.5, help="probability threshold of the model")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--long-side", type=int, default=None, metavar="PX",
+                        help="run the model at this longer image side, 0 = the frame's own size "
+                             "(default: the mask stage's default)")
     parser.add_argument("--sliding-window", action="store_true", help="also score the paper's sliding window")
     parser.add_argument("--examples", type=Path, default=None, help="write image | truth | prediction PNGs here")
     parser.add_argument("--json", type=Path, default=None, help="also write the scores here")
@@ -134,7 +137,7 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
                            "--output", str(model_path), "--overwrite"])
         if status != 0:
             raise ConfigError(f"training split {index} failed")
-        counts = score_families({"model": OnnxSegmenter(model_path, threads=args.threads),
+        counts = score_families({"model": OnnxSegmenter(model_path, threads=args.threads, **_working_size(args)),
                                  "threshold": ThresholdSegmenter()}, test_families, args.frames, width, height,
                                 args.seed)
         rows.append((train_families, test_families, counts["model"].scores(), counts["threshold"].scores()))
@@ -154,6 +157,10 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
     return 0
 
 
+def _working_size(args: argparse.Namespace) -> dict:
+    return {} if args.long_side is None else {"inference_long_side": args.long_side}
+
+
 def _percent(share: float) -> str:
     """A share as ``12.3 %``; ``-`` where nothing was counted (NaN)."""
     return "-" if math.isnan(share) else f"{100 * share:.1f} %"
@@ -171,10 +178,11 @@ def run(args: argparse.Namespace) -> int:
     width, height = args.size
     if args.cross_family:
         return run_cross_family(args, width, height)
-    model = OnnxSegmenter(args.model or None, threads=args.threads)
+    model = OnnxSegmenter(args.model or None, threads=args.threads, **_working_size(args))
     methods = {"model": model, "threshold": ThresholdSegmenter()}
     if args.sliding_window:
-        methods["model-sliding"] = OnnxSegmenter(args.model or None, threads=args.threads, sliding_window=True)
+        methods["model-sliding"] = OnnxSegmenter(args.model or None, threads=args.threads, sliding_window=True,
+                                                 **_working_size(args))
     if args.families:
         families = tuple(f.strip() for f in args.families.split(",") if f.strip())
         unknown = [f for f in families if f not in SCENE_FAMILIES]
@@ -186,7 +194,9 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("the model was trained on every scene family; name --families to evaluate")
     trained = model.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
     print(f"model {model.path.name}; trained on: {trained}")
-    print(f"evaluating on: {', '.join(families)} ({args.frames} frames each, {width}x{height}, seed {args.seed})")
+    working = "x".join(map(str, model.working_size(width, height)))
+    print(f"evaluating on: {', '.join(families)} ({args.frames} frames each, {width}x{height}, seed {args.seed}); "
+          f"the model runs at {working}")
 
     totals = {name: ConfusionCounts() for name in methods}
     per_family: dict[str, dict[str, ConfusionCounts]] = {}
@@ -209,6 +219,7 @@ def run(args: argparse.Namespace) -> int:
     print("-" * len(header))
     report: dict[str, object] = {"model": str(model.path), "trained_on": trained, "families": list(families),
                                  "frames_per_family": args.frames, "size": [width, height], "seed": args.seed,
+                                 "working_size": list(model.working_size(width, height)),
                                  "scores": {}}
     for label, counts in [*((f, c) for f, c in per_family.items()), ("all", totals)]:
         for name, count in counts.items():

@@ -28,6 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--threshold", type=float, help="probability threshold; overrides the params file")
     parser.add_argument("--margin", type=int, help="dilate masks by this many pixels; overrides the params file")
     parser.add_argument("--threads", type=int, help="onnxruntime threads; overrides the params file")
+    parser.add_argument("--long-side", type=int, metavar="PX",
+                        help="run the network at this longer image side, 0 = the image's own size; overrides "
+                             "the params file")
     parser.add_argument("--probability", action="store_true", help="also write <cam>/caustic_probability")
     parser.add_argument("--workers", type=int, default=2,
                         help="frames decoded and masked side by side while the bag is written (0: all in one "
@@ -54,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"caustic-ros replay: note: parameters not used by the mask stage: {', '.join(params.ignored)}",
                   file=sys.stderr)
     overrides = {"segmenter": args.segmenter, "model_path": args.model, "threshold": args.threshold,
-                 "margin_px": args.margin, "threads": args.threads, "publish_probability": args.probability or None}
+                 "margin_px": args.margin, "threads": args.threads,
+                 "inference_long_side": args.long_side, "publish_probability": args.probability or None}
     mask = dataclasses.replace(mask, **{key: value for key, value in overrides.items() if value is not None})
     if args.cameras:
         cameras = tuple(args.cameras)

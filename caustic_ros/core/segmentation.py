@@ -22,6 +22,13 @@ from caustic_ros.errors import ConfigError, ModelError
 SLIDING_WINDOW_SIZE = 128
 SLIDING_WINDOW_STRIDE = 32
 
+#: Longer image side, in pixels, at which the network runs unless told otherwise. The
+#: caustic cells of a frame span a fixed share of it whatever the camera's resolution, so a
+#: fixed working size shows the network cells and lines at the scale it learned. Measured
+#: with ``caustic-ros eval --long-side`` on frames from 160x120 to 4000x3000: 640 scores best,
+#: native 1920x1440 loses 0.07 caustic F1 and native 160x120 0.03 (see the model card).
+DEFAULT_INFERENCE_LONG_SIDE = 640
+
 
 class Segmenter(Protocol):
     """Anything that returns a caustic probability per pixel."""
@@ -105,6 +112,7 @@ class OnnxSegmenter:
         window: int = SLIDING_WINDOW_SIZE,
         stride: int = SLIDING_WINDOW_STRIDE,
         inference_scale: float = 1.0,
+        inference_long_side: int = DEFAULT_INFERENCE_LONG_SIDE,
     ) -> None:
         """Load a model.
 
@@ -113,8 +121,11 @@ class OnnxSegmenter:
             threads: intra-op threads for onnxruntime; 0 lets onnxruntime choose.
             sliding_window: run on ``window``-px tiles with ``stride`` and average the
                 overlaps (paper Sec. 4.1.1) instead of one full-frame pass.
-            inference_scale: resize the image by this factor before inference and
-                the probability back after; below 1 trades detail for speed.
+            inference_long_side: resize the image so that its longer side has this
+                many pixels before inference, and the probability back to the input
+                size after; 0 runs at the input's own size.
+            inference_scale: a further factor on that working size; below 1 trades
+                detail for speed.
 
         Raises:
             ModelError: the file is missing, not ONNX, or breaks the contract.
@@ -126,6 +137,9 @@ class OnnxSegmenter:
             raise ConfigError(msg)
         if not 0.05 <= inference_scale <= 4.0:
             msg = f"inference_scale must be in [0.05, 4], got {inference_scale}"
+            raise ConfigError(msg)
+        if inference_long_side != 0 and not 32 <= inference_long_side <= 8192:
+            msg = f"inference_long_side must be 0 (input size) or in [32, 8192], got {inference_long_side}"
             raise ConfigError(msg)
         if sliding_window and (window < 8 or not 0 < stride <= window):
             msg = f"sliding window needs window >= 8 and 0 < stride <= window, got {window}/{stride}"
@@ -162,6 +176,7 @@ class OnnxSegmenter:
         self.window = window
         self.stride = stride
         self.inference_scale = inference_scale
+        self.inference_long_side = inference_long_side
         contract = self.contract
         self._mean = np.asarray(contract.mean, np.float32).reshape(1, 3, 1, 1)
         self._inv_std = (1.0 / np.asarray(contract.std, np.float32)).reshape(1, 3, 1, 1)
@@ -169,9 +184,12 @@ class OnnxSegmenter:
     def probability(self, image: np.ndarray) -> np.ndarray:
         bgr = to_bgr8(image)
         height, width = bgr.shape[:2]
-        if self.inference_scale != 1.0:
-            size = (max(8, round(width * self.inference_scale)), max(8, round(height * self.inference_scale)))
-            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+        size = self.working_size(width, height)
+        if size != (width, height):
+            # Area averaging when shrinking keeps thin caustic lines; when enlarging it
+            # would replicate pixels, so enlarge bilinearly.
+            shrinking = size[0] * size[1] < width * height
+            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
         if self.sliding_window:
             prob = self._sliding_window(bgr)
         else:
@@ -179,6 +197,15 @@ class OnnxSegmenter:
         if prob.shape != (height, width):
             prob = cv2.resize(prob, (width, height), interpolation=cv2.INTER_LINEAR)
         return prob
+
+    def working_size(self, width: int, height: int) -> tuple[int, int]:
+        """``(width, height)`` at which the network sees a ``width x height`` image."""
+        scale = self.inference_scale
+        if self.inference_long_side:
+            scale *= self.inference_long_side / max(width, height)
+        if abs(scale - 1.0) < 1e-9:
+            return width, height
+        return max(8, round(width * scale)), max(8, round(height * scale))
 
     def _to_tensor(self, batch_bgr: np.ndarray) -> np.ndarray:
         # (N, H, W, 3) uint8 -> (N, 3, H, W) float32 as the contract says. OpenCV's blob
@@ -260,12 +287,13 @@ def make_segmenter(
     threads: int = 0,
     sliding_window: bool = False,
     inference_scale: float = 1.0,
+    inference_long_side: int = DEFAULT_INFERENCE_LONG_SIDE,
     threshold_level: float = 0.75,
 ) -> Segmenter:
     """Build a segmenter by name: ``onnx`` (a contract-following model) or ``threshold``."""
     if kind == "onnx":
         return OnnxSegmenter(model_path or None, threads=threads, sliding_window=sliding_window,
-                             inference_scale=inference_scale)
+                             inference_scale=inference_scale, inference_long_side=inference_long_side)
     if kind == "threshold":
         return ThresholdSegmenter(threshold_level)
     msg = f"unknown segmenter {kind!r}; choose onnx or threshold"

@@ -12,6 +12,7 @@ import dataclasses
 from typing import Any
 
 from caustic_ros.errors import ConfigError
+from caustic_ros.core.segmentation import DEFAULT_INFERENCE_LONG_SIDE
 from caustic_ros.pipeline.mask_processor import MaskConfig
 
 MASK_POLARITIES = ("caustic_white", "clean_white")
@@ -48,8 +49,11 @@ MASK_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("threads", 0, "onnxruntime intra-op threads; 0 = onnxruntime's choice", 0, 64),
     ParameterSpec("sliding_window", False, "infer on 128 px tiles with stride 32 and average (paper Sec. 4.1.1) "
                   "instead of one full-frame pass"),
-    ParameterSpec("inference_scale", 1.0, "resize by this factor before inference; below 1 trades detail for "
-                  "speed", 0.05, 4.0),
+    ParameterSpec("inference_long_side", DEFAULT_INFERENCE_LONG_SIDE, "run the network with the image resized "
+                  "so that its longer side has this many px (the scale the shipped model was measured best at, "
+                  "whatever the camera's resolution); 0 = the camera's own size", 0, 8192),
+    ParameterSpec("inference_scale", 1.0, "a further resize factor on that working size; below 1 trades "
+                  "detail for speed", 0.05, 4.0),
     ParameterSpec("publish_probability", False, "also publish <cam>/caustic_probability (mono8 0..255)"),
     ParameterSpec("mask_polarity", "caustic_white", "caustic_white: 255 = caustic (the contract); "
                   "clean_white: 255 = clean, for consumers that want a feature-detection mask",
@@ -65,7 +69,7 @@ MASK_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
 PARAMETERS_BY_NAME = {spec.name: spec for spec in MASK_NODE_PARAMETERS}
 #: Parameters whose change needs a new processor (a new model session).
 PROCESSOR_PARAMETERS = frozenset({"segmenter", "model_path", "threshold", "margin_px", "threads",
-                                  "sliding_window", "inference_scale", "publish_probability", "mask_polarity"})
+                                  "sliding_window", "inference_scale", "inference_long_side", "publish_probability", "mask_polarity"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +117,7 @@ def validate_mask_node_values(values: dict[str, Any]) -> MaskNodeSettings:
         margin_px=int(values["margin_px"]),
         sliding_window=bool(values["sliding_window"]),
         inference_scale=float(values["inference_scale"]),
+        inference_long_side=int(values["inference_long_side"]),
         publish_probability=bool(values["publish_probability"]),
         invert_mask=values["mask_polarity"] == "clean_white",
     )

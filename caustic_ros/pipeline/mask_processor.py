@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from caustic_ros.core.segmentation import (
+    DEFAULT_INFERENCE_LONG_SIDE,
     Segmenter,
     make_segmenter,
     mask_from_probability,
@@ -27,6 +28,7 @@ class MaskConfig:
     margin_px: int = 0
     sliding_window: bool = False
     inference_scale: float = 1.0
+    inference_long_side: int = DEFAULT_INFERENCE_LONG_SIDE
     publish_probability: bool = False
     invert_mask: bool = False
 
@@ -38,6 +40,9 @@ class MaskConfig:
             raise ConfigError(f"margin_px must be in [0, 64], got {self.margin_px}")
         if not 0 <= self.threads <= 64:
             raise ConfigError(f"threads must be in [0, 64], got {self.threads}")
+        if self.inference_long_side != 0 and not 32 <= self.inference_long_side <= 8192:
+            raise ConfigError(f"inference_long_side must be 0 (input size) or in [32, 8192], "
+                              f"got {self.inference_long_side}")
         if self.segmenter not in ("onnx", "threshold"):
             raise ConfigError(f"segmenter must be onnx or threshold, got {self.segmenter!r}")
 
@@ -64,6 +69,7 @@ class MaskProcessor:
             threads=config.threads,
             sliding_window=config.sliding_window,
             inference_scale=config.inference_scale,
+            inference_long_side=config.inference_long_side,
         )
 
     def process(self, image: np.ndarray) -> MaskResult:

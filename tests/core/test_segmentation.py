@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from caustic_ros.core.segmentation import (
+    DEFAULT_INFERENCE_LONG_SIDE,
     OnnxSegmenter,
     ThresholdSegmenter,
     make_segmenter,
@@ -61,6 +62,37 @@ def test_sliding_window_averages_to_the_full_frame_result_for_a_pointwise_model(
 def test_inference_scale_returns_probability_at_input_size(brightness_model) -> None:
     segmenter = OnnxSegmenter(brightness_model("m.onnx"), inference_scale=0.5)
     assert segmenter.probability(half_bright_image(61, 83)).shape == (61, 83)
+
+
+def test_the_network_runs_at_the_working_size_whatever_the_camera_resolution(brightness_model) -> None:
+    segmenter = OnnxSegmenter(brightness_model("m.onnx"))
+    assert segmenter.inference_long_side == DEFAULT_INFERENCE_LONG_SIDE == 640
+    assert segmenter.working_size(4000, 3000) == (640, 480)
+    assert segmenter.working_size(160, 120) == (640, 480)
+    assert segmenter.working_size(1920, 1080) == (640, 360)
+    assert segmenter.working_size(480, 640) == (480, 640)
+    assert OnnxSegmenter(brightness_model("m.onnx"), inference_long_side=0).working_size(1280, 960) == (1280, 960)
+    halved = OnnxSegmenter(brightness_model("m.onnx"), inference_scale=0.5)
+    assert halved.working_size(1280, 960) == (320, 240)
+
+
+@pytest.mark.parametrize("size", [(120, 160), (960, 1280)])
+def test_resized_inference_gives_the_probability_at_the_input_size(brightness_model, size) -> None:
+    # A per-pixel model is blind to scale, so away from the one edge the resized run and the
+    # run at the input's own size agree.
+    height, width = size
+    image = half_bright_image(height, width)
+    resized = OnnxSegmenter(brightness_model("m.onnx")).probability(image)
+    native = OnnxSegmenter(brightness_model("m.onnx"), inference_long_side=0).probability(image)
+    assert resized.shape == native.shape == (height, width)
+    away_from_edge = np.abs(np.arange(width) - width // 2) > 4
+    np.testing.assert_allclose(resized[:, away_from_edge], native[:, away_from_edge], atol=1e-4)
+
+
+@pytest.mark.parametrize("long_side", [-1, 16, 9000])
+def test_a_working_size_out_of_range_is_a_config_error(brightness_model, long_side: int) -> None:
+    with pytest.raises(ConfigError, match="inference_long_side"):
+        OnnxSegmenter(brightness_model("m.onnx"), inference_long_side=long_side)
 
 
 def test_size_multiple_pads_and_crops_back(brightness_model) -> None:

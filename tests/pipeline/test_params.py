@@ -71,6 +71,7 @@ caustic_feature_node:
     ("caustic_mask_node:\n  ros__parameters:\n    margin_px: 2.5\n", "margin_px must be an integer"),
     ("caustic_mask_node:\n  ros__parameters:\n    cameras: /stereo/left\n", "cameras must be a list"),
     ("caustic_mask_node:\n  ros__parameters:\n    input_transport: theora\n", "input_transport must be"),
+    ("caustic_mask_node:\n  ros__parameters:\n    inference_long_side: 20\n", "inference_long_side must be 0"),
     ("caustic_mask_node:\n  threshold: 0.5\n", "has no ros__parameters"),
     ("other_node:\n  ros__parameters: {}\n", "no section for caustic_mask_node"),
     ("caustic_mask_node: [unclosed\n", "not valid YAML"),
@@ -90,3 +91,9 @@ def test_a_missing_file_is_a_config_error(tmp_path):
 def test_flat_parameters_as_a_node_holds_them_build_the_same_config():
     params = mask_params_from_dict({"mask.threshold": 0.45, "segmenter": "threshold", "mask_polarity": "caustic_white"})
     assert params.mask == MaskConfig(segmenter="threshold", threshold=0.45, invert_mask=False)
+
+
+def test_the_working_size_defaults_to_the_measured_best_and_can_be_turned_off(tmp_path):
+    assert load_mask_params(write(tmp_path, "caustic_mask_node:\n  ros__parameters: {}\n")).mask.inference_long_side == 640
+    native = load_mask_params(write(tmp_path, "caustic_mask_node:\n  ros__parameters:\n    inference_long_side: 0\n"))
+    assert native.mask.inference_long_side == 0

@@ -52,7 +52,8 @@ def test_the_package_segmenter_returns_the_exported_probabilities(tmp_path: Path
     model = _trained_looking("causticnet")
     path = export_onnx(model, tmp_path / "m.onnx", contract=architecture_info("causticnet").contract(),
                        metadata={"architecture": "causticnet", "dataset": "toy", "epochs": 1})
-    segmenter = OnnxSegmenter(path, threads=1)
+    # At the network's own input size: this checks the export, not the working-size resize.
+    segmenter = OnnxSegmenter(path, threads=1, inference_long_side=0)
     assert segmenter.contract == architecture_info("causticnet").contract()
     bgr = np.random.default_rng(0).integers(0, 256, (45, 70, 3), dtype=np.uint8)
     rgb = torch.from_numpy(np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1))).float()[None] / 255.0
@@ -75,7 +76,7 @@ def test_torchvision_models_export_two_class_logits(tmp_path: Path) -> None:
     rgb = torch.from_numpy(np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1))).float()[None] / 255.0
     with torch.no_grad():
         expected = torch.softmax(model(rgb), dim=1)[0, 1].numpy()
-    assert np.abs(OnnxSegmenter(path, threads=1).probability(bgr) - expected).max() < 1e-4
+    assert np.abs(OnnxSegmenter(path, threads=1, inference_long_side=0).probability(bgr) - expected).max() < 1e-4
 
 
 def test_a_contract_that_does_not_fit_the_network_is_refused(tmp_path: Path) -> None:
