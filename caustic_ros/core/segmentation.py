@@ -25,8 +25,10 @@ SLIDING_WINDOW_STRIDE = 32
 #: Longer image side, in pixels, at which the network runs unless told otherwise. The
 #: caustic cells of a frame span a fixed share of it whatever the camera's resolution, so a
 #: fixed working size shows the network cells and lines at the scale it learned. Measured
-#: with ``caustic-ros eval --long-side`` on frames from 160x120 to 4000x3000: 640 scores best,
-#: native 1920x1440 loses 0.07 caustic F1 and native 160x120 0.03 (see the model card).
+#: with ``caustic-ros eval --long-side`` on frames from 160x120 to 4000x3000 (model card): at
+#: 640 the shipped model scores as well as at 800 or 960 for less work; at their own size
+#: 4000x3000 frames lose 0.11 caustic F1, and 160x120 frames flag three times as many
+#: bright-object pixels.
 DEFAULT_INFERENCE_LONG_SIDE = 640
 
 
