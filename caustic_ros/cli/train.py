@@ -46,6 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-side", type=int, default=1600, help="downscale dataset images to this longer side")
     parser.add_argument("--pool-size", type=int, default=200, help="dataset images held in memory per epoch")
     parser.add_argument("--no-augment", action="store_true", help="plain random crops only")
+    parser.add_argument("--zoom", type=_zoom_range, default=None, metavar="LO,HI",
+                        help="log-uniform zoom of training patches, 0.5 makes caustics 2x thinner; zooms below "
+                             "patch size / frame height are raised to it (default: 0.5,2)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
@@ -132,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
               + ("" if math.isnan(v.bright_false_positive) else f" bright flagged {100 * v.bright_false_positive:.1f} %"),
               flush=True)
 
-    augment = AugmentConfig.none() if args.no_augment else AugmentConfig()
+    augment = AugmentConfig.none() if args.no_augment else AugmentConfig(
+        **({} if args.zoom is None else {"scale_range": args.zoom}))
     result = train(config, training, validation_images, augment=augment, log=log)  # type: ignore[arg-type]
     final = result.final
     data_description = "; ".join(described)
@@ -158,6 +162,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _zoom_range(text: str) -> tuple[float, float]:
+    try:
+        low, high = (float(part) for part in text.split(","))
+    except ValueError:
+        msg = f"expected LO,HI such as 0.5,2, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if not 0.05 <= low <= high <= 8.0:
+        msg = f"zoom needs 0.05 <= LO <= HI <= 8, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return low, high
+
+
 def _progress(done: int, total: int) -> None:
     if done == total or done % 20 == 0:
         print(f"  rendered {done}/{total}", flush=True)
@@ -179,5 +195,7 @@ def _command_line(args: argparse.Namespace) -> str:
         parts += ["--budget-minutes", str(args.budget_minutes)]
     if args.no_augment:
         parts.append("--no-augment")
+    elif args.zoom is not None:
+        parts += ["--zoom", "{:g},{:g}".format(*args.zoom)]
     parts += ["--output", str(args.output)]
     return " ".join(shlex.quote(part) for part in parts)

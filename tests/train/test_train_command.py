@@ -18,7 +18,8 @@ TINY = ["--epochs", "1", "--samples-per-epoch", "32", "--batch-size", "8", "--pa
 def test_train_writes_an_onnx_model_with_its_card_and_metadata(toy_dataset: Path, tmp_path: Path,
                                                              capsys: pytest.CaptureFixture[str]) -> None:
     output = tmp_path / "out" / "model.onnx"
-    assert main(["train", "--data", str(toy_dataset), *TINY, "--seed", "4", "--output", str(output)]) == 0
+    assert main(["train", "--data", str(toy_dataset), *TINY, "--seed", "4", "--zoom", "0.8,1.5",
+                 "--output", str(output)]) == 0
     log = capsys.readouterr().out
     assert "5 training and 1 validation images" in log
     assert "iter      2" in log and "caustic F1" in log
@@ -28,7 +29,7 @@ def test_train_writes_an_onnx_model_with_its_card_and_metadata(toy_dataset: Path
     assert metadata["caustic_ros.train.iterations"] == "4"
     assert "val_caustic_f1" in "".join(metadata)
     card = (tmp_path / "out" / "model.md").read_text()
-    assert "causticnet" in card and "caustic F1" in card and "--seed 4" in card
+    assert "causticnet" in card and "caustic F1" in card and "--seed 4" in card and "--zoom 0.8,1.5" in card
     image = np.random.default_rng(0).integers(0, 256, (50, 70, 3), dtype=np.uint8)
     assert OnnxSegmenter(output).probability(image).shape == (50, 70)
 
