@@ -122,8 +122,15 @@ class CausticMaskNode(Node):
         self._diagnostics_timer = self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
         self._worker = threading.Thread(target=self._work, name=f"{node_name}_worker", daemon=True)
         self._worker.start()
+        mask = self.settings.mask
+        working = ""
+        if mask.segmenter == "onnx":
+            working = f" at longer side {mask.inference_long_side} px" if mask.inference_long_side else \
+                " at each image's own size"
+            if mask.inference_scale != 1.0:
+                working += f" x {mask.inference_scale:g}"
         self.get_logger().info(
-            f"segmenter {self._processor.segmenter.name} on {', '.join(self.settings.cameras)} "
+            f"segmenter {self._processor.segmenter.name}{working} on {', '.join(self.settings.cameras)} "
             f"({self.settings.input_transport}, {self.settings.qos_reliability} depth {self.settings.qos_depth})")
 
     # --- parameters ----------------------------------------------------------------------
