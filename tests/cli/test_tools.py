@@ -37,6 +37,18 @@ def test_mask_writes_one_same_sized_mask_per_image_and_never_touches_inputs(cli,
     assert [p.read_bytes() for p in images] == before
 
 
+def test_mask_long_side_changes_the_working_size_not_the_mask_size(cli, brightness_model, tmp_path):
+    image = rendered_image(tmp_path / "a.png")
+    for long_side in ("0", "200"):
+        result = cli("mask", str(image), "--output-dir", str(tmp_path / long_side), "--model", str(brightness_model()),
+                     "--long-side", long_side)
+        assert result.returncode == 0, result.stderr
+        assert cv2.imread(str(tmp_path / long_side / "a_mask.png"), cv2.IMREAD_UNCHANGED).shape == (72, 96)
+    refused = cli("mask", str(image), "--output-dir", str(tmp_path / "bad"), "--long-side", "10")
+    assert refused.returncode == 1 and "inference_long_side" in refused.stdout + refused.stderr
+    assert "Traceback" not in refused.stdout + refused.stderr
+
+
 def test_mask_reports_an_unreadable_image_in_one_line_and_exits_non_zero(cli, tmp_path):
     bad = tmp_path / "bad.png"
     bad.write_bytes(b"not an image")
@@ -74,6 +86,12 @@ def test_eval_scores_the_model_and_the_threshold_baseline_on_named_families(cli,
     for method in ("model", "threshold"):
         assert 0.0 <= scores["all"][method]["accuracy"] <= 1.0
     assert "caustic F1" in result.stdout and (tmp_path / "look" / "eval_examples.png").exists()
+    report = json.loads((tmp_path / "scores.json").read_text())
+    assert report["working_size"] == [640, 480]  # 96x72 frames enlarged to the default working size
+    native = cli("eval", "--model", str(brightness_model()), "--families", "boulders", "--frames", "1",
+                 "--size", "96x72", "--long-side", "0", "--json", str(tmp_path / "native.json"))
+    assert native.returncode == 0, native.stderr
+    assert json.loads((tmp_path / "native.json").read_text())["working_size"] == [96, 72]
 
 
 def test_eval_refuses_unknown_families(cli, brightness_model):
@@ -88,6 +106,8 @@ def test_bench_prints_frames_per_second_and_flops_per_size(cli, brightness_model
     report = json.loads((tmp_path / "bench.json").read_text())
     assert [row["size"] for row in report["sizes"]] == ["64x48", "96x72"]
     assert all(row["stage_raw_fps"] > 0 and row["gflops_per_frame"] > 0 for row in report["sizes"])
+    assert [row["working_size"] for row in report["sizes"]] == ["640x480", "640x480"]
+    assert all(row["native_stage_raw_fps"] > row["stage_raw_fps"] for row in report["sizes"])  # less to compute
     assert report["matmul_gflops"] > 0
 
 
