@@ -32,6 +32,13 @@ SLIDING_WINDOW_STRIDE = 32
 DEFAULT_INFERENCE_LONG_SIDE = 640
 
 
+def check_inference_long_side(value: int) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is 0 (the input's own size) or in [32, 8192]."""
+    if value != 0 and not 32 <= value <= 8192:
+        msg = f"inference_long_side must be 0 (input size) or in [32, 8192], got {value}"
+        raise ConfigError(msg)
+
+
 class Segmenter(Protocol):
     """Anything that returns a caustic probability per pixel."""
 
@@ -140,9 +147,7 @@ class OnnxSegmenter:
         if not 0.05 <= inference_scale <= 4.0:
             msg = f"inference_scale must be in [0.05, 4], got {inference_scale}"
             raise ConfigError(msg)
-        if inference_long_side != 0 and not 32 <= inference_long_side <= 8192:
-            msg = f"inference_long_side must be 0 (input size) or in [32, 8192], got {inference_long_side}"
-            raise ConfigError(msg)
+        check_inference_long_side(inference_long_side)
         if sliding_window and (window < 8 or not 0 < stride <= window):
             msg = f"sliding window needs window >= 8 and 0 < stride <= window, got {window}/{stride}"
             raise ConfigError(msg)

@@ -10,6 +10,7 @@ import numpy as np
 from caustic_ros.core.segmentation import (
     DEFAULT_INFERENCE_LONG_SIDE,
     Segmenter,
+    check_inference_long_side,
     make_segmenter,
     mask_from_probability,
     probability_to_mono8,
@@ -40,9 +41,7 @@ class MaskConfig:
             raise ConfigError(f"margin_px must be in [0, 64], got {self.margin_px}")
         if not 0 <= self.threads <= 64:
             raise ConfigError(f"threads must be in [0, 64], got {self.threads}")
-        if self.inference_long_side != 0 and not 32 <= self.inference_long_side <= 8192:
-            raise ConfigError(f"inference_long_side must be 0 (input size) or in [32, 8192], "
-                              f"got {self.inference_long_side}")
+        check_inference_long_side(self.inference_long_side)
         if self.segmenter not in ("onnx", "threshold"):
             raise ConfigError(f"segmenter must be onnx or threshold, got {self.segmenter!r}")
 
