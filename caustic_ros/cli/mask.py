@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from caustic_ros.core.segmentation import DEFAULT_INFERENCE_LONG_SIDE
 from caustic_ros.errors import CausticError, ImageEncodingError
 
 
@@ -19,9 +18,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--margin", type=int, default=0, help="dilate the mask by this many pixels")
     parser.add_argument("--sliding-window", action="store_true", help="128 px tiles, stride 32, averaged")
     parser.add_argument("--threads", type=int, default=0)
-    parser.add_argument("--long-side", type=int, default=DEFAULT_INFERENCE_LONG_SIDE, metavar="PX",
+    parser.add_argument("--long-side", type=int, default=None, metavar="PX",
                         help="run the network at this longer image side, 0 = the image's own size "
-                             "(default: %(default)s)")
+                             "(default: the mask stage's default, 640)")
     parser.add_argument("--probability", action="store_true", help="also write <stem>_probability.png")
     parser.set_defaults(func=run)
 
@@ -33,7 +32,8 @@ def run(args: argparse.Namespace) -> int:
 
     processor = MaskProcessor(MaskConfig(segmenter=args.segmenter, model_path=args.model, threads=args.threads,
                                          threshold=args.threshold, margin_px=args.margin,
-                                         sliding_window=args.sliding_window, inference_long_side=args.long_side,
+                                         sliding_window=args.sliding_window,
+                                         **({} if args.long_side is None else {"inference_long_side": args.long_side}),
                                          publish_probability=args.probability))
     args.output_dir.mkdir(parents=True, exist_ok=True)
     failed = 0
