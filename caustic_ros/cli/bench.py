@@ -104,9 +104,8 @@ def run(args: argparse.Namespace) -> int:
     native = MaskProcessor(MaskConfig(model_path=args.model, threads=args.threads, inference_long_side=0))
     segmenter = native.segmenter
     assert isinstance(segmenter, OnnxSegmenter) and isinstance(processor.segmenter, OnnxSegmenter)
-    working = f"longer side {long_side} px" if long_side else "each frame's own size"
     print(f"model: {segmenter.path.name} ({segmenter.contract.architecture}), {args.threads} threads; "
-          f"mask stage as configured runs the network at {working}")
+          f"mask stage as configured runs the network at {processor.segmenter.working_size_description()}")
     flops_counter = _flops_counter()
 
     rows = []

@@ -137,7 +137,8 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
                            "--output", str(model_path), "--overwrite"])
         if status != 0:
             raise ConfigError(f"training split {index} failed")
-        counts = score_families({"model": OnnxSegmenter(model_path, threads=args.threads, **_working_size(args)),
+        counts = score_families({"model": OnnxSegmenter(model_path, threads=args.threads,
+                                                        inference_long_side=_long_side(args)),
                                  "threshold": ThresholdSegmenter()}, test_families, args.frames, width, height,
                                 args.seed)
         rows.append((train_families, test_families, counts["model"].scores(), counts["threshold"].scores()))
@@ -157,8 +158,10 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
     return 0
 
 
-def _working_size(args: argparse.Namespace) -> dict:
-    return {} if args.long_side is None else {"inference_long_side": args.long_side}
+def _long_side(args: argparse.Namespace) -> int:
+    from caustic_ros.core.segmentation import DEFAULT_INFERENCE_LONG_SIDE
+
+    return DEFAULT_INFERENCE_LONG_SIDE if args.long_side is None else args.long_side
 
 
 def _percent(share: float) -> str:
@@ -178,11 +181,11 @@ def run(args: argparse.Namespace) -> int:
     width, height = args.size
     if args.cross_family:
         return run_cross_family(args, width, height)
-    model = OnnxSegmenter(args.model or None, threads=args.threads, **_working_size(args))
+    model = OnnxSegmenter(args.model or None, threads=args.threads, inference_long_side=_long_side(args))
     methods = {"model": model, "threshold": ThresholdSegmenter()}
     if args.sliding_window:
         methods["model-sliding"] = OnnxSegmenter(args.model or None, threads=args.threads, sliding_window=True,
-                                                 **_working_size(args))
+                                                 inference_long_side=_long_side(args))
     if args.families:
         families = tuple(f.strip() for f in args.families.split(",") if f.strip())
         unknown = [f for f in families if f not in SCENE_FAMILIES]

@@ -33,7 +33,8 @@ def run(args: argparse.Namespace) -> int:
     processor = MaskProcessor(MaskConfig(segmenter=args.segmenter, model_path=args.model, threads=args.threads,
                                          threshold=args.threshold, margin_px=args.margin,
                                          sliding_window=args.sliding_window,
-                                         **({} if args.long_side is None else {"inference_long_side": args.long_side}),
+                                         inference_long_side=(MaskConfig.inference_long_side if args.long_side is None
+                                                              else args.long_side),
                                          publish_probability=args.probability))
     args.output_dir.mkdir(parents=True, exist_ok=True)
     failed = 0

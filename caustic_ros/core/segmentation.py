@@ -214,6 +214,11 @@ class OnnxSegmenter:
             return width, height
         return max(8, round(width * scale)), max(8, round(height * scale))
 
+    def working_size_description(self) -> str:
+        """The working size in words, for logs and reports."""
+        text = f"longer side {self.inference_long_side} px" if self.inference_long_side else "each image's own size"
+        return text if self.inference_scale == 1.0 else f"{text} x {self.inference_scale:g}"
+
     def _to_tensor(self, batch_bgr: np.ndarray) -> np.ndarray:
         # (N, H, W, 3) uint8 -> (N, 3, H, W) float32 as the contract says. OpenCV's blob
         # packing does the channel swap, layout change and scaling in one pass, about three

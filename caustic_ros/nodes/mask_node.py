@@ -33,6 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CompressedImage, Image
 
+from caustic_ros.core.segmentation import OnnxSegmenter
 from caustic_ros.errors import CausticError, ConfigError, ImageEncodingError
 from caustic_ros.io.image_codec import ImageFields, decode_compressed, decode_image, encode_image
 from caustic_ros.nodes.dds_profile import apply_fastdds_profile
@@ -122,13 +123,8 @@ class CausticMaskNode(Node):
         self._diagnostics_timer = self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
         self._worker = threading.Thread(target=self._work, name=f"{node_name}_worker", daemon=True)
         self._worker.start()
-        mask = self.settings.mask
-        working = ""
-        if mask.segmenter == "onnx":
-            working = f" at longer side {mask.inference_long_side} px" if mask.inference_long_side else \
-                " at each image's own size"
-            if mask.inference_scale != 1.0:
-                working += f" x {mask.inference_scale:g}"
+        segmenter = self._processor.segmenter
+        working = f" at {segmenter.working_size_description()}" if isinstance(segmenter, OnnxSegmenter) else ""
         self.get_logger().info(
             f"segmenter {self._processor.segmenter.name}{working} on {', '.join(self.settings.cameras)} "
             f"({self.settings.input_transport}, {self.settings.qos_reliability} depth {self.settings.qos_depth})")

@@ -76,6 +76,12 @@ def test_the_network_runs_at_the_working_size_whatever_the_camera_resolution(bri
     assert halved.working_size(1280, 960) == (320, 240)
 
 
+def test_the_working_size_is_described_for_logs(brightness_model) -> None:
+    assert OnnxSegmenter(brightness_model("m.onnx")).working_size_description() == "longer side 640 px"
+    native = OnnxSegmenter(brightness_model("m.onnx"), inference_long_side=0, inference_scale=0.5)
+    assert native.working_size_description() == "each image's own size x 0.5"
+
+
 @pytest.mark.parametrize("size", [(120, 160), (960, 1280)])
 def test_resized_inference_gives_the_probability_at_the_input_size(brightness_model, size) -> None:
     # A per-pixel model is blind to scale, so away from the one edge the resized run and the
