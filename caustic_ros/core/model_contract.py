@@ -7,6 +7,12 @@ Input
     Models whose layers need sizes divisible by ``size_multiple`` get reflect-padded
     input; the output is cropped back.
 
+Reference (video models only)
+    A second input ``reference``, float32 ``(N, 1, H, W)``, ``pixel / 255`` (no mean or
+    std): the darkest registered luminance of the frame and a few earlier frames
+    (``reference = luma_darkest``, :mod:`caustic_ros.core.temporal`). A photograph has no
+    earlier frames; its reference is its own luminance.
+
 Output
     The first output, float32, either ``(N, 1, H, W)`` caustic probability in 0..1
     (``output = probability``), ``(N, 1, H, W)`` caustic logit (``output = logit``), or
@@ -24,6 +30,8 @@ import dataclasses
 from caustic_ros.errors import ModelError
 
 METADATA_PREFIX = "caustic_ros."
+#: The one kind of temporal reference a video model can declare.
+REFERENCE_KIND = "luma_darkest"
 OUTPUT_KINDS = ("probability", "logit", "logits2")
 
 
@@ -37,6 +45,8 @@ class ModelContract:
     output: str = "probability"
     size_multiple: int = 1
     architecture: str = "unknown"
+    #: ``""`` for single-image models, :data:`REFERENCE_KIND` for video models.
+    reference: str = ""
 
     def to_metadata(self) -> dict[str, str]:
         """Metadata entries to store in the ONNX file."""
@@ -48,7 +58,7 @@ class ModelContract:
             METADATA_PREFIX + "output": self.output,
             METADATA_PREFIX + "size_multiple": str(self.size_multiple),
             METADATA_PREFIX + "architecture": self.architecture,
-        }
+        } | ({METADATA_PREFIX + "reference": self.reference} if self.reference else {})
 
     @classmethod
     def from_metadata(cls, metadata: dict[str, str]) -> ModelContract:
@@ -67,6 +77,7 @@ class ModelContract:
                 output=values.get("output", defaults.output).lower(),
                 size_multiple=int(values.get("size_multiple", defaults.size_multiple)),
                 architecture=values.get("architecture", defaults.architecture),
+                reference=values.get("reference", defaults.reference).lower(),
             )
         except ValueError as exc:
             msg = f"model metadata is malformed: {exc}"
@@ -76,6 +87,9 @@ class ModelContract:
             raise ModelError(msg)
         if contract.output not in OUTPUT_KINDS:
             msg = f"model metadata output must be one of {', '.join(OUTPUT_KINDS)}, not {contract.output!r}"
+            raise ModelError(msg)
+        if contract.reference not in ("", REFERENCE_KIND):
+            msg = f"model metadata reference must be {REFERENCE_KIND!r} or absent, not {contract.reference!r}"
             raise ModelError(msg)
         if contract.size_multiple < 1 or any(s <= 0 for s in contract.std):
             msg = "model metadata size_multiple must be >= 1 and std > 0"

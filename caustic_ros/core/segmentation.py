@@ -49,9 +49,10 @@ class Segmenter(Protocol):
         ...
 
 
-def default_model_path() -> Path:
-    """The model shipped inside the package."""
-    return Path(__file__).resolve().parent.parent / "models" / "caustic_seg.onnx"
+def default_model_path(*, video: bool = False) -> Path:
+    """A model shipped inside the package: the single-image one, or the video one that also
+    takes the temporal reference (:mod:`caustic_ros.core.temporal`)."""
+    return Path(__file__).resolve().parent.parent / "models" / ("caustic_seg_video.onnx" if video else "caustic_seg.onnx")
 
 
 def mask_from_probability(probability: np.ndarray, threshold: float = 0.5, margin_px: int = 0) -> np.ndarray:
@@ -169,13 +170,16 @@ class OnnxSegmenter:
             msg = f"cannot load segmentation model {path}: {str(exc).splitlines()[0]}"
             raise ModelError(msg) from None
         inputs = self._session.get_inputs()
-        if len(inputs) != 1 or len(inputs[0].shape) != 4:
-            msg = f"model {path.name} must take one (N, 3, H, W) input"
-            raise ModelError(msg)
-        self._input_name = inputs[0].name
-        self._output_name = self._session.get_outputs()[0].name
         metadata = self._session.get_modelmeta().custom_metadata_map
         self.contract = ModelContract.from_metadata(metadata)
+        expected = 2 if self.contract.reference else 1
+        if len(inputs) != expected or any(len(i.shape) != 4 for i in inputs):
+            what = "(N, 3, H, W) image and (N, 1, H, W) reference inputs" if expected == 2 else "one (N, 3, H, W) input"
+            msg = f"model {path.name} must take {what}"
+            raise ModelError(msg)
+        self._input_name = inputs[0].name
+        self._reference_name = inputs[1].name if expected == 2 else ""
+        self._output_name = self._session.get_outputs()[0].name
         self.metadata = dict(metadata)
         self.path = path
         self.name = f"onnx:{path.name}"
@@ -188,22 +192,54 @@ class OnnxSegmenter:
         self._mean = np.asarray(contract.mean, np.float32).reshape(1, 3, 1, 1)
         self._inv_std = (1.0 / np.asarray(contract.std, np.float32)).reshape(1, 3, 1, 1)
 
-    def probability(self, image: np.ndarray) -> np.ndarray:
+    @property
+    def takes_reference(self) -> bool:
+        """A video model: it also takes the temporal reference (:mod:`caustic_ros.core.temporal`)."""
+        return bool(self._reference_name)
+
+    def probability(self, image: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """Caustic probability at the image's own size.
+
+        Args:
+            image: see :func:`to_bgr8`.
+            reference: video models only: ``(h, w) uint8`` temporal reference at the
+                image's size or the working size; None (a photograph) uses the image's own
+                luminance. Single-image models ignore it.
+        """
         bgr = to_bgr8(image)
         height, width = bgr.shape[:2]
-        size = self.working_size(width, height)
-        if size != (width, height):
-            # Area averaging when shrinking keeps thin caustic lines; when enlarging it
-            # would replicate pixels, so enlarge bilinearly.
-            shrinking = size[0] * size[1] < width * height
-            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
-        if self.sliding_window:
-            prob = self._sliding_window(bgr)
-        else:
-            prob = self._run(self._to_tensor(bgr[None]))[0]
+        prob = self.working_probability(self.to_working_size(bgr), reference)
         if prob.shape != (height, width):
             prob = cv2.resize(prob, (width, height), interpolation=cv2.INTER_LINEAR)
         return prob
+
+    def to_working_size(self, bgr: np.ndarray) -> np.ndarray:
+        """A BGR image resized to :meth:`working_size` (the same array when no resizing is needed)."""
+        height, width = bgr.shape[:2]
+        size = self.working_size(width, height)
+        if size == (width, height):
+            return bgr
+        # Area averaging when shrinking keeps thin caustic lines; when enlarging it would
+        # replicate pixels, so enlarge bilinearly.
+        shrinking = size[0] * size[1] < width * height
+        return cv2.resize(bgr, size, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
+
+    def working_probability(self, bgr: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """Probability of an image already at the working size (see :meth:`probability`)."""
+        if self.takes_reference:
+            height, width = bgr.shape[:2]
+            if reference is None:
+                reference = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+            elif reference.shape[:2] != (height, width):
+                reference = cv2.resize(reference, (width, height), interpolation=cv2.INTER_AREA)
+            if reference.ndim != 2 or reference.dtype != np.uint8:
+                msg = f"a temporal reference must be (H, W) uint8, got {reference.shape} {reference.dtype}"
+                raise ModelError(msg)
+        else:
+            reference = None
+        if self.sliding_window:
+            return self._sliding_window(bgr, reference)
+        return self._run(self._to_tensor(bgr[None]), None if reference is None else _reference_tensor(reference[None]))[0]
 
     def working_size(self, width: int, height: int) -> tuple[int, int]:
         """``(width, height)`` at which the network sees a ``width x height`` image."""
@@ -229,15 +265,20 @@ class OnnxSegmenter:
             tensor = (tensor - self._mean) * self._inv_std
         return np.ascontiguousarray(tensor)
 
-    def _run(self, tensor: np.ndarray) -> np.ndarray:
-        """``(N, 3, H, W)`` float32 -> ``(N, H, W)`` float32 probability."""
+    def _run(self, tensor: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+        """``(N, 3, H, W)`` float32 (and the ``(N, 1, H, W)`` reference) -> ``(N, H, W)`` float32 probability."""
         height, width = tensor.shape[2:]
         multiple = self.contract.size_multiple
         pad_h, pad_w = (-height) % multiple, (-width) % multiple
         if pad_h or pad_w:
             tensor = np.pad(tensor, ((0, 0), (0, 0), (0, pad_h), (0, pad_w)), mode="reflect")
+            if reference is not None:
+                reference = np.pad(reference, ((0, 0), (0, 0), (0, pad_h), (0, pad_w)), mode="reflect")
+        feeds = {self._input_name: tensor}
+        if reference is not None:
+            feeds[self._reference_name] = reference
         try:
-            out = self._session.run([self._output_name], {self._input_name: tensor})[0]
+            out = self._session.run([self._output_name], feeds)[0]
         except Exception as exc:  # onnxruntime raises untyped errors on shape mismatches
             msg = f"model {self.path.name} failed on a {width}x{height} input: {str(exc).splitlines()[0]}"
             raise ModelError(msg) from None
@@ -257,12 +298,14 @@ class OnnxSegmenter:
             prob = out[:, 0]
         return prob[:, :height, :width].astype(np.float32, copy=False)
 
-    def _sliding_window(self, bgr: np.ndarray) -> np.ndarray:
+    def _sliding_window(self, bgr: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
         height, width = bgr.shape[:2]
         win, stride = self.window, self.stride
         pad_h, pad_w = max(0, win - height), max(0, win - width)
         if pad_h or pad_w:
             bgr = cv2.copyMakeBorder(bgr, 0, pad_h, 0, pad_w, cv2.BORDER_REFLECT_101)
+            if reference is not None:
+                reference = cv2.copyMakeBorder(reference, 0, pad_h, 0, pad_w, cv2.BORDER_REFLECT_101)
         full_h, full_w = bgr.shape[:2]
         ys = _window_starts(full_h, win, stride)
         xs = _window_starts(full_w, win, stride)
@@ -273,11 +316,18 @@ class OnnxSegmenter:
         for start in range(0, len(corners), batch_size):
             chunk = corners[start:start + batch_size]
             tiles = np.stack([bgr[y:y + win, x:x + win] for y, x in chunk])
-            probs = self._run(self._to_tensor(tiles))
+            references = (None if reference is None
+                          else _reference_tensor(np.stack([reference[y:y + win, x:x + win] for y, x in chunk])))
+            probs = self._run(self._to_tensor(tiles), references)
             for (y, x), prob in zip(chunk, probs):
                 total[y:y + win, x:x + win] += prob
                 count[y:y + win, x:x + win] += 1.0
         return (total / count)[:height, :width]
+
+
+def _reference_tensor(batch_luma: np.ndarray) -> np.ndarray:
+    """``(N, H, W) uint8`` -> ``(N, 1, H, W)`` float32 / 255, the contract's reference layout."""
+    return np.ascontiguousarray(batch_luma[:, None], dtype=np.float32) * np.float32(1.0 / 255.0)
 
 
 def _sigmoid(logit: np.ndarray) -> np.ndarray:

@@ -1,7 +1,8 @@
 """Export a trained network to ONNX following :mod:`caustic_ros.core.model_contract`.
 
 The file takes one input ``image`` ``(N, 3, H, W) float32`` (RGB / 255 unless the
-contract says otherwise) with dynamic ``N, H, W`` and returns one output named after
+contract says otherwise) with dynamic ``N, H, W`` (video models a second one,
+``reference`` ``(N, 1, H, W)``) and returns one output named after
 the contract's output kind: ``probability`` ``(N, 1, H, W)`` (the sigmoid is part of the
 graph) or ``logits2`` ``(N, 2, H, W)``. The contract and the training facts are stored
 in the file's ``metadata_props``.
@@ -23,6 +24,7 @@ from caustic_ros.errors import ModelError
 #: Prefix of the training facts (architecture, dataset, seed, epochs, metrics).
 TRAINING_METADATA_PREFIX = METADATA_PREFIX + "train."
 INPUT_NAME = "image"
+REFERENCE_INPUT_NAME = "reference"
 
 
 class _ContractOutput(nn.Module):
@@ -34,8 +36,8 @@ class _ContractOutput(nn.Module):
         self.output = output
         self.two_class = channels == 2
 
-    def forward(self, image: torch.Tensor) -> torch.Tensor:
-        logits = self.model(image)
+    def forward(self, image: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
+        logits = self.model(image if reference is None else torch.cat([image, reference], dim=1))
         if self.output == "logits2":
             return logits
         if self.two_class:
@@ -79,11 +81,13 @@ def export_onnx(
     height = -(-sample_size[0] // multiple) * multiple
     width = -(-sample_size[1] // multiple) * multiple
     sample = torch.rand(1, 3, height, width)
+    inputs: tuple[torch.Tensor, ...] = (sample, torch.rand(1, 1, height, width)) if contract.reference else (sample,)
+    names = [INPUT_NAME, REFERENCE_INPUT_NAME][:len(inputs)]
     model = model.eval()
     with torch.no_grad():
-        channels = model(sample).shape[1]
+        channels = model(torch.cat(inputs, dim=1)).shape[1]
         wrapped = _ContractOutput(model, contract.output, channels).eval()
-        probe = wrapped(sample)
+        probe = wrapped(*inputs)
     expected_channels = 2 if contract.output == "logits2" else 1
     if probe.shape != (1, expected_channels, height, width):
         msg = (f"network output {tuple(probe.shape)} does not fit contract output {contract.output!r} "
@@ -100,9 +104,9 @@ def export_onnx(
     try:
         with torch.no_grad():
             torch.onnx.export(
-                wrapped, (sample,), str(temp_path), dynamo=False, opset_version=opset,
-                input_names=[INPUT_NAME], output_names=[contract.output],
-                dynamic_axes={INPUT_NAME: {0: "batch", 2: "height", 3: "width"},
+                wrapped, inputs, str(temp_path), dynamo=False, opset_version=opset,
+                input_names=names, output_names=[contract.output],
+                dynamic_axes={**{name: {0: "batch", 2: "height", 3: "width"} for name in names},
                               contract.output: {0: "batch", 2: "height", 3: "width"}},
                 do_constant_folding=True,
             )

@@ -102,3 +102,55 @@ def test_the_mask_of_an_exported_model_has_the_image_size(tmp_path: Path) -> Non
     probability = OnnxSegmenter(path).probability(image)
     assert probability.shape == (31, 47) and probability.dtype == np.float32
     assert ((probability >= 0) & (probability <= 1)).all()
+
+
+def test_a_video_model_exports_image_and_reference_inputs(tmp_path: Path) -> None:
+    torch.manual_seed(4)
+    model = build_model("causticnet_video")
+    model.train()
+    with torch.no_grad():
+        model(torch.rand(4, 4, 64, 64))
+    model.eval()
+    contract = architecture_info("causticnet_video").contract()
+    assert contract.reference == "luma_darkest"
+    path = export_onnx(model, tmp_path / "video.onnx", contract=contract)
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [(i.name, i.shape[1]) for i in session.get_inputs()] == [("image", 3), ("reference", 1)]
+    image, reference = torch.rand(1, 3, 40, 56), torch.rand(1, 1, 40, 56)
+    with torch.no_grad():
+        expected = torch.sigmoid(model(torch.cat([image, reference], 1))).numpy()
+    actual = session.run(None, {"image": image.numpy(), "reference": reference.numpy()})[0]
+    assert np.abs(actual - expected).max() < 1e-4
+
+    segmenter = OnnxSegmenter(path, threads=1, inference_long_side=0)
+    assert segmenter.takes_reference
+    assert segmenter.contract == contract
+    bgr = np.random.default_rng(1).integers(0, 256, (40, 56, 3), dtype=np.uint8)
+    luma = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    darker = (luma // 2).astype(np.uint8)
+    rgb = torch.from_numpy(np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1))).float()[None] / 255.0
+    with torch.no_grad():
+        as_photo = torch.sigmoid(model(torch.cat([rgb, torch.from_numpy(luma).float()[None, None] / 255.0], 1)))
+        with_reference = torch.sigmoid(model(torch.cat([rgb, torch.from_numpy(darker).float()[None, None] / 255.0], 1)))
+    # A photograph is its own reference; a given reference is used, at the image size or the working size.
+    np.testing.assert_allclose(segmenter.probability(bgr), as_photo[0, 0].numpy(), atol=1e-4)
+    np.testing.assert_allclose(segmenter.probability(bgr, darker), with_reference[0, 0].numpy(), atol=1e-4)
+    assert np.abs(segmenter.probability(bgr, darker) - segmenter.probability(bgr)).max() > 1e-3
+    sliding = OnnxSegmenter(path, threads=1, inference_long_side=0, sliding_window=True, window=32, stride=8)
+    assert sliding.probability(bgr, darker).shape == (40, 56)
+    with pytest.raises(ModelError, match="reference"):
+        segmenter.probability(bgr, darker.astype(np.float32))
+
+
+def test_a_model_declaring_a_reference_must_take_two_inputs(tmp_path: Path) -> None:
+    model = _trained_looking("causticnet")
+    path = export_onnx(model, tmp_path / "m.onnx", contract=architecture_info("causticnet").contract())
+    proto = onnx.load(str(path))
+    proto.metadata_props.add(key="caustic_ros.reference", value="luma_darkest")
+    onnx.save(proto, str(path))
+    with pytest.raises(ModelError, match="reference inputs"):
+        OnnxSegmenter(path)
+    proto.metadata_props[-1].value = "optical_flow"
+    onnx.save(proto, str(path))
+    with pytest.raises(ModelError, match="reference must be"):
+        OnnxSegmenter(path)
