@@ -49,6 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--zoom", type=_zoom_range, default=None, metavar="LO,HI",
                         help="log-uniform zoom of training patches, 0.5 makes caustics 2x thinner; zooms below "
                              "patch size / frame height are raised to it (default: 0.5,2)")
+    parser.add_argument("--first-pass-model", type=Path, default=None, metavar="ONNX",
+                        help="video architectures: the single-image model whose mask guides registration "
+                             "(default: the shipped one; the mask node must use the same)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
@@ -73,6 +76,9 @@ def run(args: argparse.Namespace) -> int:
     info = architecture_info(args.arch)
     if not args.data and not args.synthetic:
         msg = "give --data ROOT... and/or --synthetic FAMILIES"
+        raise ConfigError(msg)
+    if info.reference and args.data:
+        msg = f"{args.arch} learns from video; image datasets (--data) have no earlier frames, use --synthetic"
         raise ConfigError(msg)
     output: Path = args.output
     if output.suffix.lower() != ".onnx":
@@ -115,13 +121,29 @@ def run(args: argparse.Namespace) -> int:
             name.strip() for name in args.synthetic.split(",") if name.strip())
         size = args.synthetic_size
         val_count = max(len(families), round(args.synthetic_frames * args.val_fraction))
-        print(f"synthetic: rendering {args.synthetic_frames} + {val_count} frames of {', '.join(families)} "
+        kind = "video frames" if info.reference else "frames"
+        print(f"synthetic: rendering {args.synthetic_frames} + {val_count} {kind} of {', '.join(families)} "
               f"at {size[0]}x{size[1]}", flush=True)
-        training_images = render_synthetic_images(families, args.synthetic_frames, size=size, seed=args.seed,
-                                                  progress=_progress)
-        validation_images.extend(render_synthetic_images(families, val_count, size=size, seed=args.seed + 10_007,
-                                                         frames_per_scene=1))
-        described.append(f"{args.synthetic_frames} synthetic {size[0]}x{size[1]} frames ({', '.join(families)})")
+        if info.reference:
+            from caustic_ros.core.segmentation import OnnxSegmenter
+            from caustic_ros.core.temporal import FIRST_PASS_LONG_SIDE
+            from caustic_ros.train.data import render_synthetic_sequences
+
+            first_pass = OnnxSegmenter(args.first_pass_model, threads=1, inference_long_side=FIRST_PASS_LONG_SIDE)
+            training_images = render_synthetic_sequences(families, args.synthetic_frames, size=size, seed=args.seed,
+                                                         first_pass=first_pass, progress=_progress)
+            validation_images.extend(render_synthetic_sequences(families, val_count, size=size,
+                                                                seed=args.seed + 10_007, first_pass=first_pass,
+                                                                sample_every=5))
+            described.append(f"{args.synthetic_frames} synthetic {size[0]}x{size[1]} video frames at 10 Hz with "
+                             f"their temporal references, registered with {first_pass.path.name} "
+                             f"({', '.join(families)})")
+        else:
+            training_images = render_synthetic_images(families, args.synthetic_frames, size=size, seed=args.seed,
+                                                      progress=_progress)
+            validation_images.extend(render_synthetic_images(families, val_count, size=size,
+                                                             seed=args.seed + 10_007, frames_per_scene=1))
+            described.append(f"{args.synthetic_frames} synthetic {size[0]}x{size[1]} frames ({', '.join(families)})")
         synthetic_families = tuple(families)
     if pool is not None:
         pool.extra = tuple(training_images)
@@ -153,10 +175,9 @@ def run(args: argparse.Namespace) -> int:
         # caustic-ros eval scores the families a model has not seen (caustic_ros.train.families).
         metadata["families"] = ",".join(synthetic_families)
     export_onnx(result.model, output, contract=info.contract(), metadata=metadata)
-    flops = torch_flops(result.model, 480, 640).flops
+    flops = torch_flops(result.model, 480, 640, channels=4 if info.reference else 3).flops
     write_model_card(card, model_file=output.name, config=config, result=result, data_description=data_description,
-                     command=_command_line(args),
-                     flops_640x480=flops)
+                     command=_command_line(args), flops_640x480=flops, reference=info.reference)
     print(f"wrote {output} and {card}: {result.iterations} iterations, val accuracy {100 * final.accuracy:.2f} %, "
           f"caustic F1 {100 * final.caustic_f1:.2f} %", flush=True)
     return 0
@@ -187,6 +208,8 @@ def _command_line(args: argparse.Namespace) -> str:
     if args.synthetic:
         parts += ["--synthetic", args.synthetic, "--synthetic-frames", str(args.synthetic_frames),
                   "--synthetic-size", "{}x{}".format(*args.synthetic_size)]
+    if args.first_pass_model is not None:
+        parts += ["--first-pass-model", str(args.first_pass_model)]
     parts += ["--arch", args.arch, "--epochs", str(args.epochs), "--lr", str(args.lr), "--batch-size",
               str(args.batch_size), "--patch-size", str(args.patch_size), "--samples-per-epoch",
               str(args.samples_per_epoch), "--dice", str(args.dice), "--bright-weight", str(args.bright_weight),

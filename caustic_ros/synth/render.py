@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from caustic_ros.errors import GeometryError, ImageEncodingError
-from caustic_ros.synth.camera import PinholeCamera, camera_pose, pixel_rays
+from caustic_ros.synth.camera import PinholeCamera, Trajectory, camera_pose, pixel_rays
 from caustic_ros.synth.caustics import CausticField, caustic_field
 from caustic_ros.synth.ground_truth import caustic_ground_truth
 from caustic_ros.synth.scene import SceneConfig
@@ -107,6 +107,19 @@ def nominal_pose(config: SceneConfig, *, x_m: float | None = None, y_m: float | 
     centre = config.seabed.size_m / 2.0
     position = np.array([centre if x_m is None else x_m, centre if y_m is None else y_m, safe_altitude(config)])
     return camera_pose(position, heading_rad=heading_rad, camera_tilt_rad=np.deg2rad(config.camera_tilt_deg))
+
+
+def sample_trajectory(config: SceneConfig, rng: np.random.Generator, *, hovering_probability: float = 1.0 / 6.0,
+                      speed_range_mps: tuple[float, float] = (0.05, 0.5)) -> Trajectory:
+    """A random glide over ``config``'s seabed (or, now and then, a hover): start, heading,
+    speed, attitude wobble and heave drawn from ``rng``, at the scene's safe altitude."""
+    hovering = rng.random() < hovering_probability
+    return Trajectory(
+        start_xy=(float(rng.uniform(0, config.seabed.size_m)), float(rng.uniform(0, config.seabed.size_m))),
+        altitude_m=safe_altitude(config) - 0.03, heading_rad=float(rng.uniform(0, 2 * np.pi)),
+        speed_mps=0.0 if hovering else float(rng.uniform(*speed_range_mps)),
+        wobble_rad=float(rng.uniform(0.002, 0.05)), heave_m=float(rng.uniform(0.0, 0.03)),
+        camera_tilt_rad=float(np.deg2rad(config.camera_tilt_deg)), seed=int(rng.integers(2**31)))
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,8 @@
 """Caustic segmentation networks (paper Sec. 3.1 and 4.1) and the project's real-time one.
 
-Every network built here maps an ``(N, 3, H, W) float32`` RGB image scaled to 0..1 to
-logits of the same height and width:
+Every network built here maps an ``(N, 3, H, W) float32`` RGB image scaled to 0..1
+(``causticnet_video``: ``(N, 4, H, W)``, the image and its temporal reference's
+luminance) to logits of the same height and width:
 
 * ``(N, 1, H, W)`` caustic logit for the project's own networks (``causticnet``,
   ``unet``, ``segnet``); the exported ONNX adds the sigmoid and declares
@@ -21,12 +22,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from caustic_ros.core.model_contract import ModelContract
+from caustic_ros.core.model_contract import REFERENCE_KIND, ModelContract
 from caustic_ros.errors import ConfigError
 
 #: Every architecture :func:`build_model` knows; the first is the default.
 ARCHITECTURES = (
     "causticnet",
+    "causticnet_video",
     "unet",
     "segnet",
     "fcn_resnet50",
@@ -48,20 +50,26 @@ class ArchitectureInfo:
         size_multiple: input height and width must be multiples of this; the segmenter
             reflect-pads to it.
         paper: whether the paper trained this network (Table 1).
+        reference: the network also takes the temporal reference (the darkest registered
+            luminance of earlier frames, :mod:`caustic_ros.core.temporal`) as a fourth
+            input channel; exported as a second input ``reference``.
     """
 
     name: str
     output: str
     size_multiple: int
     paper: bool
+    reference: bool = False
 
     def contract(self) -> ModelContract:
         """The ONNX I/O contract of this architecture's exported model (RGB / 255 input)."""
-        return ModelContract(output=self.output, size_multiple=self.size_multiple, architecture=self.name)
+        return ModelContract(output=self.output, size_multiple=self.size_multiple, architecture=self.name,
+                             reference=REFERENCE_KIND if self.reference else "")
 
 
 _INFO = {
     "causticnet": ArchitectureInfo("causticnet", "probability", 1, False),
+    "causticnet_video": ArchitectureInfo("causticnet_video", "probability", 1, False, reference=True),
     "unet": ArchitectureInfo("unet", "probability", 16, True),
     "segnet": ArchitectureInfo("segnet", "probability", 32, True),
     "fcn_resnet50": ArchitectureInfo("fcn_resnet50", "logits2", 1, True),
@@ -93,6 +101,8 @@ def build_model(name: str = DEFAULT_ARCHITECTURE) -> nn.Module:
     architecture_info(name)
     if name == "causticnet":
         return CausticNet()
+    if name == "causticnet_video":
+        return CausticNet(in_channels=4)
     if name == "unet":
         return UNet()
     if name == "segnet":
@@ -161,10 +171,10 @@ class CausticNet(nn.Module):
     Every upsampling uses the skip's own size, so any ``H, W`` works (no padding).
     """
 
-    def __init__(self, width: int = 16) -> None:
+    def __init__(self, width: int = 16, in_channels: int = 3) -> None:
         super().__init__()
         c1, c2, c3 = width, 2 * width, 4 * width
-        self.stem = _conv_bn_relu(3, c1, stride=2)                                     # 1/2
+        self.stem = _conv_bn_relu(in_channels, c1, stride=2)                                     # 1/2
         self.down2 = nn.Sequential(SeparableBlock(c1, c2, stride=2), SeparableBlock(c2, c2))  # 1/4
         self.down3 = SeparableBlock(c2, c3, stride=2)                                  # 1/8
         self.context = nn.Sequential(*(SeparableBlock(c3, c3, dilation=d) for d in (1, 2, 4, 8)))

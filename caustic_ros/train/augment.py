@@ -55,7 +55,8 @@ def augmented_patch(image: np.ndarray, mask: np.ndarray, size: int, rng: np.rand
     """Cut one augmented ``size x size`` training patch out of a labelled image.
 
     Args:
-        image: ``(H, W, 3) uint8`` BGR.
+        image: ``(H, W, 3) uint8`` BGR, or ``(H, W, 6)``: a BGR frame and its BGR temporal
+            reference, which get the same camera and water (one random draw for both).
         mask: ``(H, W) bool``, True = caustic, or ``(H, W, K) bool`` label planes that
             all get the image's geometric transform.
         size: side of the patch in pixels.
@@ -73,6 +74,11 @@ def augmented_patch(image: np.ndarray, mask: np.ndarray, size: int, rng: np.rand
     patch, patch_mask = _scaled_crop(image, mask, size, rng, config.scale_range)
     if config.flip_rotate:
         patch, patch_mask = _flip_rotate(patch, patch_mask, rng)
+    if patch.shape[2] == 6:
+        draw = int(rng.integers(2**63))
+        frame = photometric(patch[..., :3], np.random.default_rng(draw), config)
+        reference = photometric(np.ascontiguousarray(patch[..., 3:]), np.random.default_rng(draw), config)
+        return np.dstack([frame, reference]), patch_mask
     return photometric(patch, rng, config), patch_mask
 
 
@@ -127,11 +133,19 @@ def _scaled_crop(image: np.ndarray, mask: np.ndarray, size: int, rng: np.random.
     patch_mask = mask[y:y + source, x:x + source]
     if source != size:
         interpolation = cv2.INTER_AREA if source > size else cv2.INTER_LINEAR
-        patch = cv2.resize(patch, (size, size), interpolation=interpolation)
+        patch = _resize(patch, (size, size), interpolation)
         # Area-averaged coverage >= 0.5 keeps thin lines about as wide as they are.
         coverage = cv2.resize(patch_mask.astype(np.float32), (size, size), interpolation=interpolation)
         patch_mask = coverage >= 0.5
     return np.ascontiguousarray(patch), np.ascontiguousarray(patch_mask)
+
+
+def _resize(image: np.ndarray, size: tuple[int, int], interpolation: int) -> np.ndarray:
+    # OpenCV's area and linear resizing take at most 4 channels; a frame and its reference have 6.
+    if image.ndim == 3 and image.shape[2] > 4:
+        return np.dstack([cv2.resize(np.ascontiguousarray(image[..., i:i + 3]), size, interpolation=interpolation)
+                          for i in range(0, image.shape[2], 3)])
+    return cv2.resize(image, size, interpolation=interpolation)
 
 
 def _flip_rotate(image: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

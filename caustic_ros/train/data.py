@@ -16,6 +16,8 @@ import cv2
 import numpy as np
 import torch
 
+from caustic_ros.core.segmentation import Segmenter
+from caustic_ros.core.temporal import TemporalConfig, TemporalReference
 from caustic_ros.datasets.errors import DatasetError
 from caustic_ros.datasets.patches import sliding_window_corners
 from caustic_ros.datasets.rcaustic import CausticSample, LabelledImage, load_sample
@@ -110,7 +112,8 @@ class ImagePool:
 
 @dataclasses.dataclass(frozen=True)
 class PatchBatch:
-    """``images`` ``(B, 3, S, S) float32`` RGB / 255 and ``masks`` ``(B, 1, S, S) float32`` 0/1.
+    """``images`` ``(B, 3, S, S) float32`` RGB / 255 (``(B, 4, S, S)`` with the temporal
+    reference's luminance for the video model) and ``masks`` ``(B, 1, S, S) float32`` 0/1.
 
     ``bright`` is ``(B, 1, S, S) float32`` 0/1, the bright non-caustic object pixels (all
     zero where the source images do not know them).
@@ -123,8 +126,18 @@ class PatchBatch:
 
 def to_tensor_batch(patches: Sequence[np.ndarray], masks: Sequence[np.ndarray],
                     bright: Sequence[np.ndarray] | None = None) -> PatchBatch:
-    """BGR uint8 patches and bool masks -> the contract's input layout (RGB / 255)."""
-    stacked = np.stack(patches)[..., ::-1]                      # (B, S, S, 3) RGB
+    """BGR uint8 patches and bool masks -> the contract's input layout (RGB / 255).
+
+    Six-channel patches (frame and colour temporal reference, see
+    :func:`render_synthetic_sequences`) become four channels: RGB, then the reference's
+    luminance, as the video model takes them.
+    """
+    stacked = np.stack(patches)
+    if stacked.shape[-1] == 6:
+        luma = np.stack([cv2.cvtColor(np.ascontiguousarray(p[..., 3:]), cv2.COLOR_BGR2GRAY) for p in patches])
+        stacked = np.concatenate([stacked[..., 2::-1], luma[..., None]], axis=-1)   # (B, S, S, 4)
+    else:
+        stacked = stacked[..., ::-1]                            # (B, S, S, 3) RGB
     images = torch.from_numpy(np.ascontiguousarray(stacked.transpose(0, 3, 1, 2))).float().div_(255.0)
     labels = torch.from_numpy(np.stack(masks).astype(np.float32))[:, None]
     bright_labels = None if bright is None else torch.from_numpy(np.stack(bright).astype(np.float32))[:, None]
@@ -225,4 +238,53 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
                                     bright=frame.bright_object_mask & (frame.mask == 0)))
         if progress:
             progress(index + 1, count)
+    return images
+
+
+def render_synthetic_sequences(families: Sequence[str], count: int, *, size: tuple[int, int], seed: int,
+                               first_pass: Segmenter, temporal: TemporalConfig = TemporalConfig(),
+                               rate_hz: float = 10.0, sequence_frames: int = 20, sample_every: int = 2,
+                               progress: Callable[[int, int], None] | None = None) -> list[LabelledImage]:
+    """Render ``count`` labelled video frames, each with its temporal reference, in memory.
+
+    Every sequence is a camera gliding (or, one in six, hovering) over a scene at
+    ``rate_hz``; every frame goes through :class:`TemporalReference` as it would in the
+    mask node, with ``first_pass`` giving the registration mask, and every
+    ``sample_every``-th frame becomes a sample. The sample's image is ``(H, W, 6) uint8``:
+    the BGR frame, then the BGR colour of its darkest registered view (reduced to
+    luminance after augmentation, see :func:`to_tensor_batch`).
+
+    Raises:
+        caustic_ros.errors.ConfigError: unknown family.
+    """
+    from caustic_ros.synth.camera import PinholeCamera
+    from caustic_ros.synth.render import render_frame, sample_trajectory
+    from caustic_ros.synth.scene import sample_scene_config
+
+    width, height = size
+    rng = np.random.default_rng([seed, 0x5E9])
+    images: list[LabelledImage] = []
+    sequence = 0
+    while len(images) < count:
+        family = families[sequence % len(families)]
+        config = sample_scene_config(family, rng)
+        camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(50.0, 95.0)))
+        trajectory = sample_trajectory(config, rng)
+        start = float(rng.uniform(0.0, 600.0))
+        quality = int(rng.integers(70, 96))
+        history = TemporalReference(temporal, colour=True)
+        for frame_index in range(sequence_frames):
+            time_s = frame_index / rate_hz
+            frame = render_frame(config, time_s=start + time_s, camera=camera, pose=trajectory.pose_at(time_s),
+                                 seed=seed * 100003 + sequence * 101 + frame_index, jpeg_quality=quality)
+            reference = history.reference(frame.image, time_s, first_pass.probability(frame.image))
+            if frame_index % sample_every != sample_every - 1 or len(images) >= count:
+                continue
+            sample = CausticSample(sample_id=f"synth_seq{sequence:04d}_{frame_index:02d}", split="synthetic",
+                                   image_path=_NO_PATH, mask_path=_NO_PATH, family=family)
+            images.append(LabelledImage(image=np.dstack([frame.image, reference]), mask=frame.mask > 0,
+                                        sample=sample, bright=frame.bright_object_mask & (frame.mask == 0)))
+            if progress:
+                progress(len(images), count)
+        sequence += 1
     return images

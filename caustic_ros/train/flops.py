@@ -88,8 +88,8 @@ def onnx_flops(model_path: str | os.PathLike[str], height: int, width: int) -> F
     return FlopCount(flops=total, height=height, width=width)
 
 
-def torch_flops(model: object, height: int, width: int) -> FlopCount:
-    """FLOPs of a torch module on a ``(1, 3, height, width)`` input, counted with hooks."""
+def torch_flops(model: object, height: int, width: int, *, channels: int = 3) -> FlopCount:
+    """FLOPs of a torch module on a ``(1, channels, height, width)`` input, counted with hooks."""
     import torch
     from torch import nn
 
@@ -119,7 +119,7 @@ def torch_flops(model: object, height: int, width: int) -> FlopCount:
     model.eval()
     try:
         with torch.no_grad():
-            model(torch.zeros(1, 3, height, width))
+            model(torch.zeros(1, channels, height, width))
     finally:
         for handle in handles:
             handle.remove()

@@ -11,8 +11,12 @@ from caustic_ros.train.trainer import TrainConfig, TrainResult
 
 
 def write_model_card(path: str | os.PathLike[str], *, model_file: str, config: TrainConfig, result: TrainResult,
-                     data_description: str, command: str, flops_640x480: float | None = None) -> Path:
-    """Write ``model.md``: what was trained on what, how, and how well it validated."""
+                     data_description: str, command: str, flops_640x480: float | None = None,
+                     reference: bool = False) -> Path:
+    """Write ``model.md``: what was trained on what, how, and how well it validated.
+
+    ``reference``: the model is a video model taking the temporal reference too.
+    """
     final = result.final
     lines = [
         f"# Caustic segmentation model `{model_file}`",
@@ -30,7 +34,10 @@ def write_model_card(path: str | os.PathLike[str], *, model_file: str, config: T
         "",
         "## Input / output",
         "",
-        "Input `image` (N, 3, H, W) float32, RGB / 255, any H and W. Output per the contract in",
+        "Input `image` (N, 3, H, W) float32, RGB / 255, any H and W"
+        + (", and `reference` (N, 1, H, W) float32, the darkest registered luminance of earlier frames / 255"
+           " (`caustic_ros.core.temporal`; a photograph's own luminance)." if reference else ".")
+        + " Output per the contract in",
         "the file's metadata (`caustic_ros.output`); threshold the caustic probability at 0.5.",
         "",
         "## Validation (held-out patches, probability >= 0.5)",

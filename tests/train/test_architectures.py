@@ -22,8 +22,9 @@ LIGHT = tuple(name for name in ARCHITECTURES if name not in RESNET_BASED)
 def _forward(name: str, height: int, width: int) -> torch.Tensor:
     torch.manual_seed(0)
     model = build_model(name).eval()
+    channels = 4 if architecture_info(name).reference else 3
     with torch.no_grad():
-        return model(torch.rand(1, 3, height, width))
+        return model(torch.rand(1, channels, height, width))
 
 
 @pytest.mark.parametrize("name", LIGHT)
@@ -53,6 +54,14 @@ def test_causticnet_stays_within_its_real_time_flop_budget() -> None:
     # 640x480 must run in about 20 ms on two cores: well under a GFLOP.
     flops = torch_flops(build_model("causticnet"), 480, 640)
     assert 0.2e9 < flops.flops < 0.6e9
+
+
+def test_the_video_network_takes_the_reference_as_a_fourth_channel_at_about_the_same_cost() -> None:
+    assert architecture_info("causticnet_video").reference
+    assert not architecture_info("causticnet").reference
+    single = torch_flops(build_model("causticnet"), 480, 640).flops
+    video = torch_flops(build_model("causticnet_video"), 480, 640, channels=4).flops
+    assert single < video < 1.1 * single
 
 
 def test_caustic_logit_of_two_classes_is_their_difference() -> None:

@@ -59,3 +59,25 @@ def test_unknown_architectures_are_refused(toy_dataset: Path, tmp_path: Path,
                                           capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["train", "--data", str(toy_dataset), "--arch", "vgg", "--output", str(tmp_path / "m.onnx")]) == 1
     assert "unknown architecture" in capsys.readouterr().err
+
+
+def test_the_video_network_trains_on_rendered_sequences_with_their_references(tmp_path: Path,
+                                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    output = tmp_path / "video.onnx"
+    assert main(["train", "--synthetic", "pebbles,cobbles", "--synthetic-frames", "6", "--synthetic-size", "160x120",
+                 "--arch", "causticnet_video", *TINY, "--output", str(output)]) == 0
+    log = capsys.readouterr().out
+    assert "rendering 6 + 2 video frames" in log
+    segmenter = OnnxSegmenter(output)
+    assert segmenter.takes_reference
+    assert segmenter.metadata["caustic_ros.reference"] == "luma_darkest"
+    card = (tmp_path / "video.md").read_text()
+    assert "`reference` (N, 1, H, W)" in card and "registered with caustic_seg.onnx" in card
+
+
+def test_the_video_network_refuses_image_datasets(toy_dataset: Path, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train", "--data", str(toy_dataset), "--arch", "causticnet_video",
+                 "--output", str(tmp_path / "m.onnx")]) == 1
+    err = capsys.readouterr().err
+    assert "no earlier frames" in err and len(err.strip().splitlines()) == 1
