@@ -24,6 +24,13 @@ caustic_mask_node:
     # own size). The shipped model scores best at 640 whatever the camera's resolution,
     # and a 1280x960 camera is masked about 4x faster than at its own size.
     inference_long_side: 640
+    # Video models only (a model_path trained with caustic-ros train --arch causticnet_video):
+    # the darkest view of up to this many earlier frames of the same camera, registered onto
+    # the current one, goes in next to each frame (caustics move, the seabed does not).
+    # 0 = every frame on its own. The shipped model is a single-image model and ignores it.
+    temporal_frames: 4
+    # Least time in s between those earlier frames (caustics need a few tenths of a second to move on).
+    temporal_interval_s: 0.25
     # A further resize factor on that working size (0.05..4); 0.5 is about 3x faster.
     inference_scale: 1.0
     # Also publish <cam>/caustic_probability (mono8, 0..255).

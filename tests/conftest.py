@@ -85,6 +85,44 @@ def write_brightness_model(path: Path, *, output: str = "probability", gain: flo
     return path
 
 
+def write_excess_light_model(path: Path, *, gain: float = 40.0, level: float = 0.08) -> Path:
+    """A real ONNX video model following the contract (``reference = luma_darkest``):
+    ``sigmoid(gain * (mean colour - reference - level))``, i.e. caustic where the frame is
+    brighter than its temporal reference by more than ``level``."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    from caustic_ros.core.model_contract import REFERENCE_KIND, ModelContract
+
+    weight = helper.make_tensor("w", TensorProto.FLOAT, [1, 4, 1, 1], [gain / 3.0] * 3 + [-gain])
+    bias = helper.make_tensor("b", TensorProto.FLOAT, [1], [-gain * level])
+    nodes = [helper.make_node("Concat", ["image", "reference"], ["both"], axis=1),
+             helper.make_node("Conv", ["both", "w", "b"], ["logit"]),
+             helper.make_node("Sigmoid", ["logit"], ["probability"])]
+    graph = helper.make_graph(
+        nodes, "excess_light",
+        [helper.make_tensor_value_info("image", TensorProto.FLOAT, ["n", 3, "h", "w"]),
+         helper.make_tensor_value_info("reference", TensorProto.FLOAT, ["n", 1, "h", "w"])],
+        [helper.make_tensor_value_info("probability", TensorProto.FLOAT, ["n", 1, "h", "w"])],
+        initializer=[weight, bias],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    entries = ModelContract(architecture="excess_light", reference=REFERENCE_KIND).to_metadata()
+    entries["caustic_ros.train.families"] = "sand_ripples,pebbles,cobbles,flat_rock,mixed_bright"
+    for key, value in entries.items():
+        model.metadata_props.add(key=key, value=value)
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+@pytest.fixture(scope="session")
+def video_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """:func:`write_excess_light_model` in a session-wide temporary folder."""
+    return write_excess_light_model(tmp_path_factory.mktemp("video_model") / "excess_light.onnx")
+
+
 @pytest.fixture
 def brightness_model(tmp_path: Path) -> Callable[..., Path]:
     """Factory of :func:`write_brightness_model` files in ``tmp_path``: ``brightness_model("m.onnx", output=...)``."""

@@ -31,6 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--long-side", type=int, metavar="PX",
                         help="run the network at this longer image side, 0 = the image's own size; overrides "
                              "the params file")
+    parser.add_argument("--temporal-frames", type=int, metavar="N",
+                        help="video models: earlier frames in each camera's temporal reference, 0 = each frame "
+                             "on its own; overrides the params file")
     parser.add_argument("--probability", action="store_true", help="also write <cam>/caustic_probability")
     parser.add_argument("--workers", type=int, default=2,
                         help="frames decoded and masked side by side while the bag is written (0: all in one "
@@ -58,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
                   file=sys.stderr)
     overrides = {"segmenter": args.segmenter, "model_path": args.model, "threshold": args.threshold,
                  "margin_px": args.margin, "threads": args.threads,
-                 "inference_long_side": args.long_side, "publish_probability": args.probability or None}
+                 "inference_long_side": args.long_side, "temporal_frames": args.temporal_frames,
+                 "publish_probability": args.probability or None}
     mask = dataclasses.replace(mask, **{key: value for key, value in overrides.items() if value is not None})
     if args.cameras:
         cameras = tuple(args.cameras)

@@ -49,10 +49,9 @@ class Segmenter(Protocol):
         ...
 
 
-def default_model_path(*, video: bool = False) -> Path:
-    """A model shipped inside the package: the single-image one, or the video one that also
-    takes the temporal reference (:mod:`caustic_ros.core.temporal`)."""
-    return Path(__file__).resolve().parent.parent / "models" / ("caustic_seg_video.onnx" if video else "caustic_seg.onnx")
+def default_model_path() -> Path:
+    """The model shipped inside the package."""
+    return Path(__file__).resolve().parent.parent / "models" / "caustic_seg.onnx"
 
 
 def mask_from_probability(probability: np.ndarray, threshold: float = 0.5, margin_px: int = 0) -> np.ndarray:

@@ -80,8 +80,9 @@ class _Kept:
 class TemporalReference:
     """Per camera: earlier frames and their registration to the newest one.
 
-    Call :meth:`reference` with every frame in time order and a first caustic mask of
-    it (from a cheap single-frame pass); registration ignores the masked pixels.
+    Call :meth:`reference` with every frame in time order and a first caustic
+    probability of it (from a cheap single-image pass); registration avoids its caustics.
+    Not thread-safe: one stream, one caller at a time.
     """
 
     def __init__(self, config: TemporalConfig = TemporalConfig(), *, colour: bool = False) -> None:
@@ -99,13 +100,6 @@ class TemporalReference:
         #: Times the history was dropped (a gap, a size change or a failed registration).
         self.resets = 0
         #: Earlier frames the last reference was made of.
-        self.depth = 0
-
-    def reset(self) -> None:
-        """Forget every earlier frame (the next reference is the frame itself)."""
-        self._kept.clear()
-        self._previous = None
-        self._previous_stamp = None
         self.depth = 0
 
     def reference(self, image: np.ndarray, stamp_s: float, caustic_probability: np.ndarray) -> np.ndarray:
@@ -143,7 +137,8 @@ class TemporalReference:
         reference = _darkest_colour(image, luma, self._kept) if self.colour else _darkest(luma, self._kept)
         self.depth = len(self._kept)
         if not self._kept or stamp_s - self._kept[-1].stamp_s >= self.config.interval_s:
-            self._kept.append(_Kept(luma=luma, image=image.copy() if self.colour else None, stamp_s=stamp_s, to_current=np.eye(3)))
+            self._kept.append(_Kept(luma=luma, image=image.copy() if self.colour else None, stamp_s=stamp_s,
+                                    to_current=np.eye(3)))
             del self._kept[:-self.config.frames]
         self._previous = tracking
         self._previous_stamp = stamp_s

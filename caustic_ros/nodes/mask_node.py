@@ -125,6 +125,9 @@ class CausticMaskNode(Node):
         self._worker.start()
         segmenter = self._processor.segmenter
         working = f" at {segmenter.working_size_description()}" if isinstance(segmenter, OnnxSegmenter) else ""
+        if self._processor.temporal:
+            temporal = self._processor.config.temporal
+            working += f", with up to {temporal.frames} earlier frames {temporal.interval_s:g} s apart"
         self.get_logger().info(
             f"segmenter {self._processor.segmenter.name}{working} on {', '.join(self.settings.cameras)} "
             f"({self.settings.input_transport}, {self.settings.qos_reliability} depth {self.settings.qos_depth})")
@@ -198,8 +201,9 @@ class CausticMaskNode(Node):
                                       throttle_duration_sec=LOG_THROTTLE_S)
             return
         processor = self._processor
+        stamp = msg.header.stamp
         try:
-            result = processor.process(image)
+            result = processor.process(image, stream=channel.namespace, stamp_s=stamp.sec + 1e-9 * stamp.nanosec)
         except CausticError as exc:
             channel.stats.failed(time.monotonic(), str(exc))
             self.get_logger().error(f"{channel.namespace}: mask stage failed: {exc}",
@@ -229,6 +233,8 @@ class CausticMaskNode(Node):
                 "frames_failed": str(snap.failed),
                 "window_s": f"{channel.stats.window_s:g}",
                 "segmenter": self._processor.segmenter.name,
+                "temporal_reference_frames": str(self._temporal_depth(channel.namespace)),
+                "temporal_resets": str(self._temporal_resets(channel.namespace)),
                 "last_error": snap.last_error,
             }
             statuses.append(DiagnosticStatus(
@@ -236,6 +242,14 @@ class CausticMaskNode(Node):
                 message=snap.summary, hardware_id=channel.namespace,
                 values=[KeyValue(key=k, value=v) for k, v in values.items()]))
         return statuses
+
+    def _temporal_depth(self, namespace: str) -> int:
+        processor = self._processor
+        return processor.history(namespace).depth if processor.temporal else 0
+
+    def _temporal_resets(self, namespace: str) -> int:
+        processor = self._processor
+        return processor.history(namespace).resets if processor.temporal else 0
 
     def _publish_diagnostics(self) -> None:
         array = DiagnosticArray(status=self.diagnostic_statuses())

@@ -13,6 +13,7 @@ from typing import Any
 
 from caustic_ros.errors import ConfigError
 from caustic_ros.core.segmentation import DEFAULT_INFERENCE_LONG_SIDE
+from caustic_ros.core.temporal import TemporalConfig
 from caustic_ros.pipeline.mask_processor import MaskConfig
 
 MASK_POLARITIES = ("caustic_white", "clean_white")
@@ -43,6 +44,12 @@ MASK_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "baseline", choices=("onnx", "threshold")),
     ParameterSpec("model_path", "", "ONNX model following caustic_ros.core.model_contract; empty = the shipped "
                   "caustic_ros/models/caustic_seg.onnx"),
+    ParameterSpec("temporal_frames", TemporalConfig.frames, "video models only (a model_path trained with "
+                  "caustic-ros train --arch causticnet_video): earlier frames of the same camera, registered "
+                  "onto the current one, whose darkest view tells seabed from moving caustics; 0 = every frame "
+                  "on its own", 0, 16),
+    ParameterSpec("temporal_interval_s", TemporalConfig.interval_s, "video models only: least time between the "
+                  "earlier frames kept; caustics need a few tenths of a second to move on", 0.0, 10.0),
     ParameterSpec("threshold", 0.5, "caustic probability at or above which a pixel is masked", 0.01, 0.99),
     ParameterSpec("margin_px", 0, "dilate the caustic mask by this radius (keeps features off caustic borders)",
                   0, 64),
@@ -69,7 +76,8 @@ MASK_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
 PARAMETERS_BY_NAME = {spec.name: spec for spec in MASK_NODE_PARAMETERS}
 #: Parameters whose change needs a new processor (a new model session).
 PROCESSOR_PARAMETERS = frozenset({"segmenter", "model_path", "threshold", "margin_px", "threads",
-                                  "sliding_window", "inference_scale", "inference_long_side", "publish_probability", "mask_polarity"})
+                                  "sliding_window", "inference_scale", "inference_long_side", "publish_probability",
+                                  "mask_polarity", "temporal_frames", "temporal_interval_s"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,6 +128,8 @@ def validate_mask_node_values(values: dict[str, Any]) -> MaskNodeSettings:
         inference_long_side=int(values["inference_long_side"]),
         publish_probability=bool(values["publish_probability"]),
         invert_mask=values["mask_polarity"] == "clean_white",
+        temporal_frames=int(values["temporal_frames"]),
+        temporal_interval_s=float(values["temporal_interval_s"]),
     )
     mask.validate()
     return MaskNodeSettings(

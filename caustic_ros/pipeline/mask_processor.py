@@ -3,18 +3,24 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 
+import cv2
 import numpy as np
 
+from caustic_ros.core.image_format import to_bgr8
 from caustic_ros.core.segmentation import (
     DEFAULT_INFERENCE_LONG_SIDE,
+    OnnxSegmenter,
     Segmenter,
     check_inference_long_side,
+    default_model_path,
     make_segmenter,
     mask_from_probability,
     probability_to_mono8,
 )
+from caustic_ros.core.temporal import FIRST_PASS_LONG_SIDE, TemporalConfig, TemporalReference
 from caustic_ros.errors import ConfigError
 
 
@@ -32,6 +38,13 @@ class MaskConfig:
     inference_long_side: int = DEFAULT_INFERENCE_LONG_SIDE
     publish_probability: bool = False
     invert_mask: bool = False
+    temporal_frames: int = TemporalConfig.frames
+    temporal_interval_s: float = TemporalConfig.interval_s
+
+    @property
+    def temporal(self) -> TemporalConfig:
+        """How video models build each camera's temporal reference (single-image models ignore it)."""
+        return TemporalConfig(frames=self.temporal_frames, interval_s=self.temporal_interval_s)
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on the first out-of-range value."""
@@ -44,6 +57,7 @@ class MaskConfig:
         check_inference_long_side(self.inference_long_side)
         if self.segmenter not in ("onnx", "threshold"):
             raise ConfigError(f"segmenter must be onnx or threshold, got {self.segmenter!r}")
+        self.temporal.validate()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,10 +68,15 @@ class MaskResult:
     mask: np.ndarray
     probability: np.ndarray | None
     seconds: float
+    #: Earlier frames in the temporal reference (0 for single-image models and photographs).
+    reference_frames: int = 0
+    #: The temporal reference at the working size, ``(h, w) uint8``, or None.
+    reference: np.ndarray | None = None
 
 
 class MaskProcessor:
-    """Decoded image in, caustic mask out; holds the one model session."""
+    """Decoded image in, caustic mask out; holds the model sessions and, for video models,
+    each camera's temporal history."""
 
     def __init__(self, config: MaskConfig, segmenter: Segmenter | None = None) -> None:
         config.validate()
@@ -70,13 +89,68 @@ class MaskProcessor:
             inference_scale=config.inference_scale,
             inference_long_side=config.inference_long_side,
         )
+        #: With a video model: the shipped single-image model, which masks caustics for
+        #: registration (the video model was trained on references registered with it) and
+        #: masks every frame that has no earlier frames yet, and photographs. It runs on
+        #: images already at the working size (or the first pass's smaller one).
+        self.single: OnnxSegmenter | None = None
+        if isinstance(self.segmenter, OnnxSegmenter) and self.segmenter.takes_reference and config.temporal_frames:
+            self.single = OnnxSegmenter(default_model_path(), threads=config.threads,
+                                        sliding_window=config.sliding_window, inference_long_side=0)
+        self._histories: dict[str, TemporalReference] = {}
+        self._histories_lock = threading.Lock()
 
-    def process(self, image: np.ndarray) -> MaskResult:
-        """Segment one ``(H, W)`` or ``(H, W, C)`` image (see :func:`to_bgr8`)."""
+    @property
+    def temporal(self) -> bool:
+        """Frames of a stream are segmented with their temporal reference (in time order, one at a time)."""
+        return self.single is not None
+
+    def history(self, stream: str) -> TemporalReference:
+        """The temporal history of one camera stream."""
+        with self._histories_lock:
+            if stream not in self._histories:
+                self._histories[stream] = TemporalReference(self.config.temporal)
+            return self._histories[stream]
+
+    def process(self, image: np.ndarray, *, stream: str = "", stamp_s: float | None = None) -> MaskResult:
+        """Segment one ``(H, W)`` or ``(H, W, C)`` image (see :func:`to_bgr8`).
+
+        Args:
+            image: the decoded frame.
+            stream: which camera it comes from; each has its own temporal history.
+            stamp_s: its capture time. With a video model, frames of one stream must come
+                in time order; a frame without a stamp is masked as a photograph.
+        """
         start = time.perf_counter()
-        probability = self.segmenter.probability(image)
+        depth, reference = 0, None
+        if self.single is not None:
+            assert isinstance(self.segmenter, OnnxSegmenter)
+            bgr = to_bgr8(image)
+            working = self.segmenter.to_working_size(bgr)
+            if stamp_s is None:
+                probability = self.single.working_probability(working)
+            else:
+                history = self.history(stream)
+                reference = history.reference(working, stamp_s, self.single.working_probability(
+                    _shrink(working, FIRST_PASS_LONG_SIDE)))
+                depth = history.depth
+                probability = (self.segmenter.working_probability(working, reference) if depth
+                               else self.single.working_probability(working))
+            if probability.shape != bgr.shape[:2]:
+                probability = cv2.resize(probability, (bgr.shape[1], bgr.shape[0]), interpolation=cv2.INTER_LINEAR)
+        else:
+            probability = self.segmenter.probability(image)
         mask = mask_from_probability(probability, self.config.threshold, self.config.margin_px)
         if self.config.invert_mask:
             mask = 255 - mask
         prob8 = probability_to_mono8(probability) if self.config.publish_probability else None
-        return MaskResult(mask=mask, probability=prob8, seconds=time.perf_counter() - start)
+        return MaskResult(mask=mask, probability=prob8, seconds=time.perf_counter() - start, reference_frames=depth,
+                          reference=reference)
+
+
+def _shrink(bgr: np.ndarray, long_side: int) -> np.ndarray:
+    height, width = bgr.shape[:2]
+    scale = long_side / max(height, width)
+    if scale >= 1.0:
+        return bgr
+    return cv2.resize(bgr, (max(8, round(width * scale)), max(8, round(height * scale))), interpolation=cv2.INTER_AREA)

@@ -83,13 +83,17 @@ class CameraStream:
 
 @dataclasses.dataclass(frozen=True)
 class CameraReport:
-    """Per-camera counts: frames masked, frames rejected, mean caustic fraction (0..1)."""
+    """Per-camera counts: frames masked, frames rejected, mean caustic fraction (0..1), and
+    with a video model the mean number of earlier frames in the temporal reference and how
+    often its history restarted (gaps, failed registration)."""
 
     camera: str
     image_topic: str
     frames: int
     rejected: int
     mask_coverage_mean: float | None
+    reference_frames_mean: float | None = None
+    temporal_restarts: int | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -382,14 +386,21 @@ class _MaskStage:
     With ``workers`` > 0 decoding and segmentation run in that many background threads
     while the calling thread copies messages and compresses chunks (OpenCV, numpy,
     onnxruntime and zstd release the GIL); masks are still written by the caller, in
-    frame order, with their source's log time.
+    frame order, with their source's log time. A video model needs each camera's frames
+    one after the other, in order: then every camera gets one worker of its own.
     """
 
     def __init__(self, streams: Sequence[CameraStream], connections: Sequence[BagConnection],
                  processor: MaskProcessor, writer: BagWriter, warn: Any, workers: int = 1) -> None:
-        self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="mask") if workers > 0 else None
+        self._executors: dict[str, ThreadPoolExecutor] = {}
+        if workers > 0 and processor.temporal:
+            self._executors = {stream.camera: ThreadPoolExecutor(max_workers=1, thread_name_prefix="mask")
+                               for stream in streams}
+        elif workers > 0:
+            shared = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="mask")
+            self._executors = {stream.camera: shared for stream in streams}
         self._pending: collections.deque[Future[_FrameOutcome]] = collections.deque()
-        self._max_pending = 2 * workers + 2
+        self._max_pending = 2 * max(workers, len(set(map(id, self._executors.values())))) + 2
         self.processor = processor
         self.writer = writer
         self.warn = warn
@@ -407,6 +418,7 @@ class _MaskStage:
         self.frames = {stream.camera: 0 for stream in streams}
         self.rejected = {stream.camera: 0 for stream in streams}
         self.coverage_sum = {stream.camera: 0.0 for stream in streams}
+        self.reference_frames_sum = {stream.camera: 0 for stream in streams}
         self.mask_seconds = 0.0
         self.frames_total = 0
         self._warned: set[str] = set()
@@ -420,10 +432,11 @@ class _MaskStage:
         stream = self.by_connection.get(id(connection))
         if stream is None:
             return
-        if self._executor is None:
+        executor = self._executors.get(stream.camera)
+        if executor is None:
             self._finish(self._compute(stream, log_time_ns, data, deserialize))
             return
-        self._pending.append(self._executor.submit(self._compute, stream, log_time_ns, data, deserialize))
+        self._pending.append(executor.submit(self._compute, stream, log_time_ns, data, deserialize))
         while self._pending and (len(self._pending) > self._max_pending or self._pending[0].done()):
             self._finish(self._pending.popleft().result())
 
@@ -433,11 +446,11 @@ class _MaskStage:
             self._finish(self._pending.popleft().result())
 
     def close(self) -> None:
-        if self._executor is not None:
-            for future in self._pending:
-                future.cancel()
-            self._executor.shutdown(wait=True)
-            self._executor = None
+        for future in self._pending:
+            future.cancel()
+        for executor in set(self._executors.values()):
+            executor.shutdown(wait=True)
+        self._executors = {}
 
     def _compute(self, stream: CameraStream, log_time_ns: int, data: bytes | memoryview,
                  deserialize: Any) -> _FrameOutcome:
@@ -448,12 +461,12 @@ class _MaskStage:
             return _FrameOutcome(stream, log_time_ns, None, None, str(exc))
         except Exception as exc:  # a decoder tripping over bytes no camera wrote is still one bad frame
             return _FrameOutcome(stream, log_time_ns, None, None, f"undecodable image ({type(exc).__name__}: {exc})")
+        stamp = message.header.stamp
         try:
-            result = self.processor.process(image)
+            result = self.processor.process(image, stream=stream.camera, stamp_s=stamp.sec + 1e-9 * stamp.nanosec)
         except ImageEncodingError as exc:  # a decodable image the mask stage cannot take; ModelError propagates
             return _FrameOutcome(stream, log_time_ns, None, None, str(exc))
-        header = self._header_type(stamp=self._time_type(sec=message.header.stamp.sec,
-                                                         nanosec=message.header.stamp.nanosec),
+        header = self._header_type(stamp=self._time_type(sec=stamp.sec, nanosec=stamp.nanosec),
                                    frame_id=message.header.frame_id)
         return _FrameOutcome(stream, log_time_ns, header, result, "")
 
@@ -478,6 +491,7 @@ class _MaskStage:
     def _count(self, stream: CameraStream, result: MaskResult) -> None:
         white = np.count_nonzero(result.mask) / result.mask.size
         self.coverage_sum[stream.camera] += (1.0 - white) if self.invert else white
+        self.reference_frames_sum[stream.camera] += result.reference_frames
         self.frames[stream.camera] += 1
         self.frames_total += 1
         self.mask_seconds += result.seconds
@@ -497,8 +511,13 @@ def _summarise(input_path: Path, output_path: Path, input_format: str, byte_iden
     for stream in stage.streams.values():
         frames_here = stage.frames[stream.camera]
         coverage = stage.coverage_sum[stream.camera] / frames_here if frames_here else None
-        reports.append(CameraReport(camera=stream.camera, image_topic=stream.image_topic, frames=frames_here,
-                                    rejected=stage.rejected[stream.camera], mask_coverage_mean=coverage))
+        temporal = processor.temporal
+        reports.append(CameraReport(
+            camera=stream.camera, image_topic=stream.image_topic, frames=frames_here,
+            rejected=stage.rejected[stream.camera], mask_coverage_mean=coverage,
+            reference_frames_mean=(stage.reference_frames_sum[stream.camera] / frames_here
+                                   if temporal and frames_here else None),
+            temporal_restarts=processor.history(stream.camera).resets if temporal else None))
     frames = stage.frames_total
     model_path = getattr(processor.segmenter, "path", None)
     return ReplaySummary(

@@ -33,6 +33,7 @@ def test_the_shipped_model_carries_its_contract_and_training_families(shipped: O
     trained = shipped.metadata[TRAIN_FAMILIES_KEY].split(",")
     assert set(trained) < set(SCENE_FAMILIES)
     assert held_out_families(shipped.metadata, SCENE_FAMILIES)  # something is left to evaluate on
+    assert not shipped.takes_reference
 
 
 @pytest.mark.slow

@@ -237,4 +237,27 @@ def test_the_shipped_model_masks_a_rendered_caustic_frame_with_default_parameter
     overlap = np.count_nonzero(predicted & truth)
     f1 = 2 * overlap / (np.count_nonzero(predicted) + np.count_nonzero(truth))
     assert f1 > 0.6, f1
-    assert streams.latest_values()["segmenter"] == "onnx:caustic_seg.onnx"
+    values = streams.latest_values()
+    assert values["segmenter"] == "onnx:caustic_seg.onnx"
+    assert values["temporal_reference_frames"] == "0"
+
+
+def test_a_video_model_builds_each_cameras_history_from_the_header_stamps(peer: Any, start_node: Any,
+                                                                          video_model: Any) -> None:
+    from caustic_ros.cli.eval import render_eval_sequence
+
+    node = start_node(cameras="['/cam']", model_path=str(video_model))
+    streams = Streams(peer)
+    streams.wait_connected(node)
+    recalls = []
+    for time_s, frame in render_eval_sequence("boulders", 1, 14, 320, 240, seed=7):
+        msg = image_msg(frame.image, "bgr8", 0)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + int(time_s), int(round(time_s % 1 * 1e9))
+        predicted = mask_array(streams.send_and_wait_for_mask(msg)) > 0
+        truth = frame.mask > 0
+        recalls.append(np.count_nonzero(predicted & truth) / np.count_nonzero(truth))
+    values = streams.latest_values()
+    assert values["segmenter"] == "onnx:excess_light.onnx"
+    assert values["temporal_reference_frames"] == "4", values
+    assert values["temporal_resets"] == "0", values
+    assert np.mean(recalls[-4:]) > 0.8, recalls  # the excess-light model needs the history to see caustics

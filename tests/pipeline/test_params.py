@@ -72,6 +72,8 @@ caustic_feature_node:
     ("caustic_mask_node:\n  ros__parameters:\n    cameras: /stereo/left\n", "cameras must be a list"),
     ("caustic_mask_node:\n  ros__parameters:\n    input_transport: theora\n", "input_transport must be"),
     ("caustic_mask_node:\n  ros__parameters:\n    inference_long_side: 20\n", "inference_long_side must be 0"),
+    ("caustic_mask_node:\n  ros__parameters:\n    temporal_frames: 40\n", "temporal_frames must be in"),
+    ("caustic_mask_node:\n  ros__parameters:\n    temporal_interval_s: -1.0\n", "temporal_interval_s must be in"),
     ("caustic_mask_node:\n  threshold: 0.5\n", "has no ros__parameters"),
     ("other_node:\n  ros__parameters: {}\n", "no section for caustic_mask_node"),
     ("caustic_mask_node: [unclosed\n", "not valid YAML"),
@@ -97,3 +99,11 @@ def test_the_working_size_defaults_to_the_measured_best_and_can_be_turned_off(tm
     assert load_mask_params(write(tmp_path, "caustic_mask_node:\n  ros__parameters: {}\n")).mask.inference_long_side == 640
     native = load_mask_params(write(tmp_path, "caustic_mask_node:\n  ros__parameters:\n    inference_long_side: 0\n"))
     assert native.mask.inference_long_side == 0
+
+
+def test_the_temporal_reference_is_set_by_the_file(tmp_path):
+    default = load_mask_params(write(tmp_path, "caustic_mask_node:\n  ros__parameters: {}\n")).mask
+    assert (default.temporal_frames, default.temporal_interval_s) == (4, 0.25)
+    off = load_mask_params(write(tmp_path, "caustic_mask_node:\n  ros__parameters:\n    temporal_frames: 0\n"
+                                           "    temporal_interval_s: 0.5\n")).mask
+    assert (off.temporal_frames, off.temporal_interval_s) == (0, 0.5)

@@ -302,3 +302,46 @@ def test_cli_refuses_an_existing_output_and_a_bad_params_file(recorded_bag, cli,
     assert result.returncode != 0 and text in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
     assert list((tmp_path / "out").iterdir()) == [] and not (tmp_path / "fresh").exists()
+
+
+@pytest.fixture(scope="module")
+def small_dive(tmp_path_factory):
+    """A short stereo dive of the synthetic world, 10 Hz, as the demo bag but small."""
+    from caustic_ros.synth.dive_bag import write_dive_bag
+
+    path = tmp_path_factory.mktemp("dive") / "dive"
+    write_dive_bag(path, seed=3, frames=12, size=(320, 240), compressed=True, family="pebbles")
+    return path
+
+
+def test_a_video_model_sees_each_camera_in_order_with_its_own_history(small_dive, video_model, tmp_path):
+    mask = MaskConfig(model_path=str(video_model))
+    serial = replay_bag(small_dive, tmp_path / "serial", config=ReplayConfig(mask=mask, workers=0))
+    parallel = replay_bag(small_dive, tmp_path / "parallel", config=ReplayConfig(mask=mask, workers=2))
+    assert serial.model_name == "onnx:excess_light.onnx"
+    # Each camera's frames go through its history one after the other, whatever the workers.
+    assert sorted(read_output(tmp_path / "parallel")) == sorted(read_output(tmp_path / "serial"))
+    for report in parallel.cameras:
+        assert report.frames == 12
+        assert report.reference_frames_mean is not None and report.reference_frames_mean > 1.0
+        assert report.temporal_restarts == 0
+    record = json.loads(parallel.summary_path.read_text())
+    assert record["mask_config"]["temporal_frames"] == 4
+    # The same masks as the mask stage computes frame by frame with the header stamps.
+    processor = MaskProcessor(mask)
+    with open_bag(small_dive) as bag:
+        frames = [m for m in bag.messages() if m.connection.topic == "/stereo/left/image_raw/compressed"]
+        masks = decoded_output(tmp_path / "serial", "/stereo/left/caustic_mask")
+        for frame, (_, mask) in zip(frames, masks, strict=True):
+            message = bag.deserialize(frame.data, frame.connection.msgtype)
+            stamp = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+            expected = processor.process(decode_any(message, frame.connection.msgtype), stream="/stereo/left",
+                                         stamp_s=stamp)
+            assert np.array_equal(np.asarray(mask.data).reshape(240, 320), expected.mask)
+    assert processor.history("/stereo/left").depth == 4
+
+
+def test_a_single_image_model_reports_no_temporal_reference(small_dive, tmp_path):
+    summary = replay_bag(small_dive, tmp_path / "out", config=ReplayConfig())
+    assert summary.model_name == "onnx:caustic_seg.onnx"
+    assert all(report.reference_frames_mean is None for report in summary.cameras)

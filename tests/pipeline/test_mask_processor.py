@@ -1,0 +1,78 @@
+"""The mask stage with a video model: photographs on their own, video with each camera's history."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from caustic_ros.core.segmentation import OnnxSegmenter, default_model_path
+from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
+
+
+@pytest.fixture(scope="module")
+def dive():
+    """A 10 Hz moving-camera sequence of a held-out seabed family, as ``(time_s, frame)``."""
+    from caustic_ros.cli.eval import render_eval_sequence
+
+    return list(render_eval_sequence("boulders", 1, 12, 320, 240, seed=7))
+
+
+@pytest.fixture
+def video(video_model) -> MaskProcessor:
+    return MaskProcessor(MaskConfig(model_path=str(video_model), threads=1))
+
+
+def test_a_video_model_runs_next_to_the_shipped_single_image_one(video, video_model):
+    assert video.temporal
+    assert video.segmenter.path == video_model
+    assert video.single is not None and video.single.path == default_model_path()
+    assert not video.single.takes_reference
+    assert not MaskProcessor(MaskConfig()).temporal  # the shipped model sees each frame on its own
+
+
+def test_each_stream_builds_its_own_history_from_stamped_frames(video, dive):
+    depths = {"left": [], "right": []}
+    for time_s, frame in dive:
+        for stream in depths:
+            result = video.process(frame.image, stream=f"/{stream}", stamp_s=50.0 + time_s)
+            depths[stream].append(result.reference_frames)
+            assert result.mask.shape == frame.mask.shape
+            assert result.reference is not None and result.reference.shape == (480, 640)  # the working size
+    assert depths["left"] == depths["right"]
+    assert depths["left"][0] == 0 and depths["left"][-1] == 4
+    assert video.history("/left").resets == 0
+
+
+def test_the_video_model_sees_the_seabed_under_the_caustics(video, dive):
+    for time_s, frame in dive:
+        result = video.process(frame.image, stream="cam", stamp_s=time_s)
+    truth = frame.mask > 0
+    # The excess-light model flags what is brighter than the reference: with four earlier
+    # frames the reference is dark under today's caustics, so they are found.
+    recall = np.count_nonzero((result.mask > 0) & truth) / np.count_nonzero(truth)
+    assert result.reference_frames == 4 and recall > 0.8, recall
+
+
+def test_photographs_and_first_frames_are_masked_by_the_single_image_model(video, dive):
+    single = OnnxSegmenter(default_model_path(), threads=1)
+    _, frame = dive[-1]
+    photo = video.process(frame.image)
+    assert photo.reference_frames == 0 and photo.reference is None
+    assert np.array_equal(photo.mask > 0, single.probability(frame.image) >= 0.5)
+    first = video.process(frame.image, stream="new camera", stamp_s=3.0)
+    assert first.reference_frames == 0
+    assert np.array_equal(first.mask, photo.mask)
+
+
+def test_no_earlier_frames_means_no_history(video_model, dive):
+    processor = MaskProcessor(MaskConfig(model_path=str(video_model), temporal_frames=0, threads=1))
+    assert not processor.temporal and processor.single is None
+    _, frame = dive[0]
+    assert processor.process(frame.image, stream="cam", stamp_s=1.0).reference_frames == 0
+
+
+def test_a_single_image_model_ignores_the_temporal_settings():
+    processor = MaskProcessor(MaskConfig(model_path=str(default_model_path()), temporal_frames=4))
+    assert not processor.temporal and processor.single is None
+    image = np.full((48, 64, 3), 90, np.uint8)
+    assert processor.process(image, stream="cam", stamp_s=1.0).reference_frames == 0
