@@ -4,6 +4,8 @@ Measures on this machine, single process:
 - the machine's float32 matrix-multiply GFLOP/s (numpy/BLAS), as the yardstick;
 - the mask stage per frame: decode of a ``sensor_msgs/Image`` (and of a JPEG
   ``CompressedImage``) + inference + publish-ready mono8 mask message, at each size;
+  with a video model also on a moving-camera sequence, where every frame adds the
+  first pass, registration and the temporal reference;
 - FLOPs per frame of the model and the GFLOP/s it achieves;
 - FCN-ResNet101 (paper Table 1's best) exported to ONNX at the same input size with
   random weights, timed on the same onnxruntime settings (needs the ``train`` extra);
@@ -126,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
 
         working_width, working_height = processor.segmenter.working_size(width, height)
         stage_raw_fps, stage_jpeg_fps = stage_fps(processor)
+        video_fps = _video_stage_fps(processor, width, height, args.frames) if processor.temporal else None
         if (working_width, working_height) == (width, height):
             native_raw_fps, native_jpeg_fps = stage_raw_fps, stage_jpeg_fps
         else:
@@ -138,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
             "working_size": f"{working_width}x{working_height}",
             "stage_raw_fps": stage_raw_fps,
             "stage_jpeg_fps": stage_jpeg_fps,
+            "video_stage_raw_fps": video_fps,
             "native_stage_raw_fps": native_raw_fps,
             "native_stage_jpeg_fps": native_jpeg_fps,
             "inference_ms": 1e3 * infer_median,
@@ -169,12 +173,33 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _video_stage_fps(processor, width: int, height: int, frames: int) -> float:
+    """Frames/s of the stage on a 10 Hz moving-camera sequence: decode, first pass, registration,
+    temporal reference, inference and mask message, as the node runs a video model."""
+    from caustic_ros.cli.eval import render_eval_sequence
+    from caustic_ros.io.image_codec import decode_image, encode_image
+
+    messages = [(time_s, encode_image(frame.image, "bgr8"))
+                for time_s, frame in render_eval_sequence("pebbles", 0, min(frames, 20) + 1, width, height, seed=5)]
+    times = []
+    for index, (time_s, fields) in enumerate(messages):
+        start = time.perf_counter()
+        image = decode_image(fields)
+        encode_image(processor.process(image, stream=f"bench{width}", stamp_s=time_s).mask, "mono8")
+        if index:  # the first frame has no history and warms up the sessions
+            times.append(time.perf_counter() - start)
+    return 1.0 / statistics.median(times)
+
+
 def _print_row(row: dict, baseline: str) -> None:
     targets = {"640x480": 30.0, "1280x960": 7.0}
     target = targets.get(row["size"])
     target_text = f" (target >= {target:g})" if target else ""
     print(f"{row['size']}: mask stage {row['stage_raw_fps']:.1f} frames/s from Image bgr8, "
           f"{row['stage_jpeg_fps']:.1f} frames/s from JPEG{target_text}, network at {row['working_size']}")
+    if row.get("video_stage_raw_fps"):
+        print(f"{row['size']}: mask stage on video (first pass, registration and temporal reference added) "
+              f"{row['video_stage_raw_fps']:.1f} frames/s from Image bgr8")
     if row["working_size"] != row["size"]:
         print(f"{row['size']}: mask stage at the frame's own size {row['native_stage_raw_fps']:.1f} frames/s "
               f"from Image bgr8, {row['native_stage_jpeg_fps']:.1f} frames/s from JPEG{target_text}")

@@ -44,6 +44,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--sliding-window", action="store_true", help="also score the paper's sliding window")
     parser.add_argument("--examples", type=Path, default=None, help="write image | truth | prediction PNGs here")
     parser.add_argument("--json", type=Path, default=None, help="also write the scores here")
+    parser.add_argument("--video", action="store_true",
+                        help="score a video model (--model, see caustic-ros train --arch causticnet_video): each "
+                             "frame of moving-camera sequences at 10 Hz with its temporal reference, next to the "
+                             "shipped single-image model")
+    parser.add_argument("--sequences", type=int, default=4, help="with --video: sequences per family")
+    parser.add_argument("--sequence-frames", type=int, default=30,
+                        help="with --video: frames per sequence; the first second (history filling) is not scored")
     parser.add_argument("--cross-family", action="store_true",
                         help="train one model per cross-family split (paper Table 1 style) and score each on its "
                              "test families; needs the train extra")
@@ -118,6 +125,128 @@ def score_families(segmenters: dict, families: tuple[str, ...], frames: int, wid
     return counts
 
 
+#: Frames of a 10 Hz sequence before it is scored: the temporal history fills in the first second.
+VIDEO_RATE_HZ = 10.0
+VIDEO_WARM_UP_FRAMES = 10
+
+
+def render_eval_sequence(family: str, index: int, frames: int, width: int, height: int, seed: int):
+    """Yield ``(time_s, frame)`` of one moving-camera sequence at 10 Hz, deterministic in ``seed``."""
+    import numpy as np
+
+    from caustic_ros.synth.camera import PinholeCamera
+    from caustic_ros.synth.render import render_frame, sample_trajectory
+    from caustic_ros.synth.scene import sample_scene_config
+    from caustic_ros.synth.seabed import SCENE_FAMILIES
+
+    rng = np.random.default_rng([seed, SCENE_FAMILIES.index(family), index, 0x5EC])
+    config = sample_scene_config(family, rng)
+    camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(60.0, 90.0)))
+    trajectory = sample_trajectory(config, rng)
+    start = float(rng.uniform(0.0, 600.0))
+    jpeg = int(rng.integers(75, 96))
+    noise_seed = int(rng.integers(0, 2**31 - 1))
+    for k in range(frames):
+        time_s = k / VIDEO_RATE_HZ
+        yield time_s, render_frame(config, time_s=start + time_s, camera=camera, pose=trajectory.pose_at(time_s),
+                                   seed=noise_seed + k, jpeg_quality=jpeg)
+
+
+def run_video(args: argparse.Namespace, width: int, height: int) -> int:
+    import cv2
+
+    from caustic_ros.core.metrics import ConfusionCounts
+    from caustic_ros.core.segmentation import OnnxSegmenter, ThresholdSegmenter, mask_from_probability
+    from caustic_ros.core.visualize import contact_sheet, overlay_mask
+    from caustic_ros.errors import ConfigError
+    from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
+    from caustic_ros.synth.seabed import SCENE_FAMILIES
+
+    if args.sequence_frames <= VIDEO_WARM_UP_FRAMES or args.sequences < 1:
+        raise ConfigError(f"--video needs --sequences >= 1 and --sequence-frames > {VIDEO_WARM_UP_FRAMES}")
+    video = MaskProcessor(MaskConfig(model_path=args.model, threads=args.threads, threshold=args.threshold,
+                                     inference_long_side=_long_side(args)))
+    if not video.temporal:
+        raise ConfigError(f"{video.segmenter.name} is not a video model (it takes no temporal reference)")
+    assert isinstance(video.segmenter, OnnxSegmenter)
+    single = OnnxSegmenter(None, threads=args.threads, inference_long_side=_long_side(args))
+    if args.families:
+        families = tuple(f.strip() for f in args.families.split(",") if f.strip())
+        unknown = [f for f in families if f not in SCENE_FAMILIES]
+        if unknown:
+            raise ConfigError(f"unknown scene families {unknown}; known: {', '.join(SCENE_FAMILIES)}")
+    else:
+        families = held_out_families(video.segmenter.metadata, SCENE_FAMILIES)
+        if not families:
+            raise ConfigError("the model was trained on every scene family; name --families to evaluate")
+    trained = video.segmenter.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
+    print(f"video model {video.segmenter.path.name}; trained on: {trained}")
+    print(f"evaluating on: {', '.join(families)} ({args.sequences} sequences of {args.sequence_frames} frames each "
+          f"at {VIDEO_RATE_HZ:g} Hz, {width}x{height}, seed {args.seed}; the first {VIDEO_WARM_UP_FRAMES} frames of "
+          f"each sequence fill the history and are not scored)")
+    names = ("video", "single-image", "threshold")
+    per_family = {family: {name: ConfusionCounts() for name in names} for family in families}
+    totals = {name: ConfusionCounts() for name in names}
+    depths: list[int] = []
+    example_rows = []
+    threshold = ThresholdSegmenter()
+    for family in families:
+        for sequence in range(args.sequences):
+            stream = f"{family}/{sequence}"
+            for k, (time_s, frame) in enumerate(render_eval_sequence(family, sequence, args.sequence_frames,
+                                                                      width, height, args.seed)):
+                result = video.process(frame.image, stream=stream, stamp_s=time_s)
+                if k < VIDEO_WARM_UP_FRAMES:
+                    continue
+                depths.append(result.reference_frames)
+                truth, objects = frame.mask, frame.bright_object_mask & (frame.mask == 0)
+                predictions = {
+                    "video": result.mask,
+                    "single-image": mask_from_probability(single.probability(frame.image), args.threshold),
+                    "threshold": mask_from_probability(threshold.probability(frame.image)),
+                }
+                for name, predicted in predictions.items():
+                    per_family[family][name].add(predicted, truth, objects)
+                if args.examples and sequence == 0 and k == args.sequence_frames - 1:
+                    example_rows.append([frame.image, result.reference, frame.mask,
+                                         overlay_mask(frame.image, result.mask),
+                                         overlay_mask(frame.image, predictions["single-image"])])
+        for name in names:
+            totals[name].merge(per_family[family][name])
+    header = f"{'families':<28} {'method':<14} {'caustic F1':>10} {'non-caustic F1':>15} {'accuracy':>9} " \
+             f"{'bright FP':>10}"
+    print(header)
+    print("-" * len(header))
+    report: dict[str, object] = {"model": str(video.segmenter.path), "trained_on": trained, "families": list(families),
+                                 "sequences": args.sequences, "sequence_frames": args.sequence_frames,
+                                 "size": [width, height], "seed": args.seed, "scores": {}}
+    for label, counts in [*per_family.items(), ("all", totals)]:
+        for name, count in counts.items():
+            scores = count.scores()
+            print(f"{label:<28} {name:<14} {100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% "
+                  f"{100 * scores.accuracy:>8.2f}% {_percent(scores.bright_false_positive):>10}")
+            report["scores"].setdefault(label, {})[name] = scores.__dict__
+    full = sum(1 for d in depths if d == video.config.temporal_frames)
+    resets = sum(video.history(f"{f}/{n}").resets for f in families for n in range(args.sequences))
+    print(f"temporal reference: {full} of {len(depths)} scored frames had all {video.config.temporal_frames} earlier "
+          f"frames, mean {sum(depths) / max(1, len(depths)):.2f}; registration restarted {resets} times")
+    overall = totals["video"].scores()
+    print(f"targets: caustic F1 >= 90 % (got {100 * overall.caustic_f1:.2f} %), non-caustic F1 >= 97 % "
+          f"(got {100 * overall.non_caustic_f1:.2f} %), bright objects flagged <= 5 % "
+          f"(got {_percent(overall.bright_false_positive)})")
+    report["reference_frames_mean"] = sum(depths) / max(1, len(depths))
+    report["registration_restarts"] = resets
+    if args.examples:
+        args.examples.mkdir(parents=True, exist_ok=True)
+        sheet = contact_sheet(example_rows, titles=["image", "temporal reference", "ground truth", "video model",
+                                                   "single-image model"])
+        cv2.imwrite(str(args.examples / "eval_video_examples.png"), sheet)
+        print(f"examples: {args.examples / 'eval_video_examples.png'}")
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2, default=float))
+    return 0
+
+
 def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
     from caustic_ros.cli import main as cli_main
     from caustic_ros.cli.train import SHIPPED_RECIPE
@@ -181,6 +310,8 @@ def run(args: argparse.Namespace) -> int:
     width, height = args.size
     if args.cross_family:
         return run_cross_family(args, width, height)
+    if args.video:
+        return run_video(args, width, height)
     model = OnnxSegmenter(args.model or None, threads=args.threads, inference_long_side=_long_side(args))
     methods = {"model": model, "threshold": ThresholdSegmenter()}
     if args.sliding_window:

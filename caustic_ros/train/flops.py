@@ -30,7 +30,8 @@ class FlopCount:
 
 
 def onnx_flops(model_path: str | os.PathLike[str], height: int, width: int) -> FlopCount:
-    """FLOPs of an ONNX segmentation model on a ``(1, 3, height, width)`` input.
+    """FLOPs of an ONNX segmentation model on a ``(1, 3, height, width)`` input (and a
+    ``(1, 1, height, width)`` reference for video models).
 
     The output shape of every Conv/ConvTranspose/Gemm/MatMul node is found by running
     the model once on zeros with those tensors exposed as extra outputs, which works for
@@ -52,8 +53,14 @@ def onnx_flops(model_path: str | os.PathLike[str], height: int, width: int) -> F
     graph = proto.graph
     counted = [node for node in graph.node if node.op_type in ("Conv", "ConvTranspose", "Gemm", "MatMul")]
     weights = {init.name: tuple(init.dims) for init in graph.initializer}
-    input_name = graph.input[0].name
-    existing = {output.name for output in graph.output} | {input_name}
+    initialised = {init.name for init in graph.initializer}
+    feeds = {}
+    for value in graph.input:
+        if value.name in initialised:
+            continue
+        channels = value.type.tensor_type.shape.dim[1].dim_value or 3
+        feeds[value.name] = np.zeros((1, channels, height, width), np.float32)
+    existing = {output.name for output in graph.output} | set(feeds)
     for node in counted:
         for name in (node.input[0], node.output[0]):
             if name not in existing and name not in weights:
@@ -63,17 +70,16 @@ def onnx_flops(model_path: str | os.PathLike[str], height: int, width: int) -> F
     # Fusions would rename or remove the tensors exposed above.
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
     options.intra_op_num_threads = 1
-    image = np.zeros((1, 3, height, width), np.float32)
     try:
         session = ort.InferenceSession(proto.SerializeToString(), options, providers=["CPUExecutionProvider"])
         names = [output.name for output in session.get_outputs()]
-        values = session.run(names, {input_name: image})
+        values = session.run(names, feeds)
     except Exception as exc:  # onnxruntime raises untyped errors
         msg = f"cannot run ONNX model {model_path} at {width}x{height}: {str(exc).splitlines()[0]}"
         raise ModelError(msg) from None
     shapes: dict[str, tuple[int, ...]] = dict(weights)
     shapes.update({name: value.shape for name, value in zip(names, values)})
-    shapes[input_name] = image.shape
+    shapes.update({name: feed.shape for name, feed in feeds.items()})
     total = 0
     for node in counted:
         in_shape, out_shape = shapes[node.input[0]], shapes[node.output[0]]

@@ -94,9 +94,34 @@ def test_eval_scores_the_model_and_the_threshold_baseline_on_named_families(cli,
     assert json.loads((tmp_path / "native.json").read_text())["working_size"] == [96, 72]
 
 
+def test_eval_video_scores_sequences_with_their_history_next_to_the_single_image_model(cli, video_model, tmp_path):
+    result = cli("eval", "--video", "--model", str(video_model), "--families", "pebbles", "--sequences", "1", "--sequence-frames", "12",
+                 "--size", "320x240", "--json", str(tmp_path / "video.json"), "--examples", str(tmp_path / "look"))
+    assert result.returncode == 0, result.stderr
+    report = json.loads((tmp_path / "video.json").read_text())
+    assert set(report["scores"]["all"]) == {"video", "single-image", "threshold"}
+    assert report["reference_frames_mean"] > 1.0
+    assert "temporal reference:" in result.stdout
+    assert (tmp_path / "look" / "eval_video_examples.png").exists()
+
+
+def test_eval_video_needs_a_video_model(cli):
+    result = cli("eval", "--video", "--families", "boulders")  # the shipped model sees single images
+    assert result.returncode == 1 and "not a video model" in result.stderr
+
+
 def test_eval_refuses_unknown_families(cli, brightness_model):
     result = cli("eval", "--model", str(brightness_model()), "--families", "coral_reef", "--frames", "1")
     assert result.returncode == 1 and "unknown scene families" in result.stderr
+
+
+def test_bench_times_a_video_model_on_a_sequence_too(cli, video_model, tmp_path):
+    result = cli("bench", "--model", str(video_model), "--sizes", "160x120", "--frames", "3", "--baseline", "none",
+                 "--no-replay", "--no-live", "--json", str(tmp_path / "bench.json"))
+    assert result.returncode == 0, result.stderr
+    row = json.loads((tmp_path / "bench.json").read_text())["sizes"][0]
+    assert row["video_stage_raw_fps"] > 0 and row["gflops_per_frame"] > 0
+    assert "mask stage on video" in result.stdout
 
 
 def test_bench_prints_frames_per_second_and_flops_per_size(cli, brightness_model, tmp_path):
