@@ -3,13 +3,13 @@
 # their first 64 elements followed by '...'.
 header:
   stamp:
-    sec: 1797128300
-    nanosec: 253343357
+    sec: 1797167707
+    nanosec: 121946702
   frame_id: ''
 status:
 - level: "\0"
   name: 'caustic_mask_node: /stereo/left'
-  message: 0.0 Hz, 138 ms
+  message: 0.0 Hz, 139 ms
   hardware_id: /stereo/left
   values:
   - key: rate_hz
@@ -32,6 +32,10 @@ status:
     value: '5'
   - key: segmenter
     value: threshold
+  - key: temporal_reference_frames
+    value: '0'
+  - key: temporal_resets
+    value: '0'
   - key: last_error
     value: ''
 ---

@@ -155,7 +155,8 @@ def test_message_examples_parse_and_match_their_message_type(name: str) -> None:
         assert_matches_fields(status, DiagnosticStatus, "status[0]")
         keys = {kv["key"] for kv in status["values"]}
         assert {"rate_hz", "latency_mean_ms", "latency_max_ms", "frames_received", "frames_processed",
-                "frames_dropped", "frames_rejected", "last_error"} <= keys
+                "frames_dropped", "frames_rejected", "temporal_reference_frames", "temporal_resets",
+                "last_error"} <= keys
 
 
 def test_echo_yaml_truncates_long_arrays_and_keeps_short_ones() -> None:
