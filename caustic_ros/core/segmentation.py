@@ -238,7 +238,8 @@ class OnnxSegmenter:
             reference = None
         if self.sliding_window:
             return self._sliding_window(bgr, reference)
-        return self._run(self._to_tensor(bgr[None]), None if reference is None else _reference_tensor(reference[None]))[0]
+        references = None if reference is None else _reference_tensor(reference[None])
+        return self._run(self._to_tensor(bgr[None]), references)[0]
 
     def working_size(self, width: int, height: int) -> tuple[int, int]:
         """``(width, height)`` at which the network sees a ``width x height`` image."""

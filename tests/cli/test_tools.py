@@ -95,8 +95,9 @@ def test_eval_scores_the_model_and_the_threshold_baseline_on_named_families(cli,
 
 
 def test_eval_video_scores_sequences_with_their_history_next_to_the_single_image_model(cli, video_model, tmp_path):
-    result = cli("eval", "--video", "--model", str(video_model), "--families", "pebbles", "--sequences", "1", "--sequence-frames", "12",
-                 "--size", "320x240", "--json", str(tmp_path / "video.json"), "--examples", str(tmp_path / "look"))
+    result = cli("eval", "--video", "--model", str(video_model), "--families", "pebbles", "--sequences", "1",
+                 "--sequence-frames", "12", "--size", "320x240", "--json", str(tmp_path / "video.json"),
+                 "--examples", str(tmp_path / "look"))
     assert result.returncode == 0, result.stderr
     report = json.loads((tmp_path / "video.json").read_text())
     assert set(report["scores"]["all"]) == {"video", "single-image", "threshold"}
