@@ -160,7 +160,6 @@ def run_video(args: argparse.Namespace, width: int, height: int) -> int:
     from caustic_ros.core.visualize import contact_sheet, overlay_mask
     from caustic_ros.errors import ConfigError
     from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
-    from caustic_ros.synth.seabed import SCENE_FAMILIES
 
     if args.sequence_frames <= VIDEO_WARM_UP_FRAMES or args.sequences < 1:
         raise ConfigError(f"--video needs --sequences >= 1 and --sequence-frames > {VIDEO_WARM_UP_FRAMES}")
@@ -170,15 +169,7 @@ def run_video(args: argparse.Namespace, width: int, height: int) -> int:
         raise ConfigError(f"{video.segmenter.name} is not a video model (it takes no temporal reference)")
     assert isinstance(video.segmenter, OnnxSegmenter)
     single = OnnxSegmenter(None, threads=args.threads, inference_long_side=_long_side(args))
-    if args.families:
-        families = tuple(f.strip() for f in args.families.split(",") if f.strip())
-        unknown = [f for f in families if f not in SCENE_FAMILIES]
-        if unknown:
-            raise ConfigError(f"unknown scene families {unknown}; known: {', '.join(SCENE_FAMILIES)}")
-    else:
-        families = held_out_families(video.segmenter.metadata, SCENE_FAMILIES)
-        if not families:
-            raise ConfigError("the model was trained on every scene family; name --families to evaluate")
+    families = _families(args, video.segmenter.metadata)
     trained = video.segmenter.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
     print(f"video model {video.segmenter.path.name}; trained on: {trained}")
     print(f"evaluating on: {', '.join(families)} ({args.sequences} sequences of {args.sequence_frames} frames each "
@@ -213,19 +204,10 @@ def run_video(args: argparse.Namespace, width: int, height: int) -> int:
                                          overlay_mask(frame.image, predictions["single-image"])])
         for name in names:
             totals[name].merge(per_family[family][name])
-    header = f"{'families':<28} {'method':<14} {'caustic F1':>10} {'non-caustic F1':>15} {'accuracy':>9} " \
-             f"{'bright FP':>10}"
-    print(header)
-    print("-" * len(header))
     report: dict[str, object] = {"model": str(video.segmenter.path), "trained_on": trained, "families": list(families),
                                  "sequences": args.sequences, "sequence_frames": args.sequence_frames,
-                                 "size": [width, height], "seed": args.seed, "scores": {}}
-    for label, counts in [*per_family.items(), ("all", totals)]:
-        for name, count in counts.items():
-            scores = count.scores()
-            print(f"{label:<28} {name:<14} {100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% "
-                  f"{100 * scores.accuracy:>8.2f}% {_percent(scores.bright_false_positive):>10}")
-            report["scores"].setdefault(label, {})[name] = scores.__dict__
+                                 "size": [width, height], "seed": args.seed,
+                                 "scores": _print_scores(per_family, totals)}
     full = sum(1 for d in depths if d == video.config.temporal_frames)
     resets = sum(video.history(f"{f}/{n}").resets for f in families for n in range(args.sequences))
     print(f"temporal reference: {full} of {len(depths)} scored frames had all {video.config.temporal_frames} earlier "
@@ -287,6 +269,39 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
     return 0
 
 
+def _families(args: argparse.Namespace, metadata: dict[str, str]) -> tuple[str, ...]:
+    """``--families``, checked, or the families the model's metadata says it never saw."""
+    from caustic_ros.errors import ConfigError
+    from caustic_ros.synth.seabed import SCENE_FAMILIES
+
+    if args.families:
+        families = tuple(f.strip() for f in args.families.split(",") if f.strip())
+        unknown = [f for f in families if f not in SCENE_FAMILIES]
+        if unknown:
+            raise ConfigError(f"unknown scene families {unknown}; known: {', '.join(SCENE_FAMILIES)}")
+        return families
+    families = held_out_families(metadata, SCENE_FAMILIES)
+    if not families:
+        raise ConfigError("the model was trained on every scene family; name --families to evaluate")
+    return families
+
+
+def _print_scores(per_family: dict, totals: dict) -> dict:
+    """Print the score table (per family, then all) and return it for the JSON report."""
+    header = f"{'families':<28} {'method':<14} {'caustic F1':>10} {'non-caustic F1':>15} {'accuracy':>9} " \
+             f"{'bright FP':>10}"
+    print(header)
+    print("-" * len(header))
+    table: dict[str, dict] = {}
+    for label, counts in [*per_family.items(), ("all", totals)]:
+        for name, count in counts.items():
+            scores = count.scores()
+            print(f"{label:<28} {name:<14} {100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% "
+                  f"{100 * scores.accuracy:>8.2f}% {_percent(scores.bright_false_positive):>10}")
+            table.setdefault(label, {})[name] = scores.__dict__
+    return table
+
+
 def _long_side(args: argparse.Namespace) -> int:
     from caustic_ros.core.segmentation import DEFAULT_INFERENCE_LONG_SIDE
 
@@ -304,8 +319,6 @@ def run(args: argparse.Namespace) -> int:
     from caustic_ros.core.metrics import ConfusionCounts
     from caustic_ros.core.segmentation import OnnxSegmenter, ThresholdSegmenter
     from caustic_ros.core.visualize import contact_sheet, overlay_mask
-    from caustic_ros.errors import ConfigError
-    from caustic_ros.synth.seabed import SCENE_FAMILIES
 
     width, height = args.size
     if args.cross_family:
@@ -317,15 +330,7 @@ def run(args: argparse.Namespace) -> int:
     if args.sliding_window:
         methods["model-sliding"] = OnnxSegmenter(args.model or None, threads=args.threads, sliding_window=True,
                                                  inference_long_side=_long_side(args))
-    if args.families:
-        families = tuple(f.strip() for f in args.families.split(",") if f.strip())
-        unknown = [f for f in families if f not in SCENE_FAMILIES]
-        if unknown:
-            raise ConfigError(f"unknown scene families {unknown}; known: {', '.join(SCENE_FAMILIES)}")
-    else:
-        families = held_out_families(model.metadata, SCENE_FAMILIES)
-        if not families:
-            raise ConfigError("the model was trained on every scene family; name --families to evaluate")
+    families = _families(args, model.metadata)
     trained = model.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
     print(f"model {model.path.name}; trained on: {trained}")
     working = "x".join(map(str, model.working_size(width, height)))
@@ -347,21 +352,10 @@ def run(args: argparse.Namespace) -> int:
         for name in methods:
             totals[name].merge(per_family[family][name])
 
-    header = f"{'families':<28} {'method':<14} {'caustic F1':>10} {'non-caustic F1':>15} {'accuracy':>9} " \
-             f"{'bright FP':>10}"
-    print(header)
-    print("-" * len(header))
     report: dict[str, object] = {"model": str(model.path), "trained_on": trained, "families": list(families),
                                  "frames_per_family": args.frames, "size": [width, height], "seed": args.seed,
                                  "working_size": list(model.working_size(width, height)),
-                                 "scores": {}}
-    for label, counts in [*((f, c) for f, c in per_family.items()), ("all", totals)]:
-        for name, count in counts.items():
-            scores = count.scores()
-            bright = _percent(scores.bright_false_positive)
-            print(f"{label:<28} {name:<14} {100 * scores.caustic_f1:>9.2f}% {100 * scores.non_caustic_f1:>14.2f}% "
-                  f"{100 * scores.accuracy:>8.2f}% {bright:>10}")
-            report["scores"].setdefault(label, {})[name] = scores.__dict__
+                                 "scores": _print_scores(per_family, totals)}
     overall = totals["model"].scores()
     print(f"targets: caustic F1 >= 90 % (got {100 * overall.caustic_f1:.2f} %), non-caustic F1 >= 97 % "
           f"(got {100 * overall.non_caustic_f1:.2f} %), bright objects flagged <= 5 % "
