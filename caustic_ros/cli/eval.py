@@ -108,7 +108,7 @@ def score_frame(segmenter, frame, counts, threshold: float = 0.5):
     from caustic_ros.core.segmentation import mask_from_probability
 
     predicted = mask_from_probability(segmenter.probability(frame.image), threshold)
-    counts.add(predicted, frame.mask, frame.bright_object_mask & (frame.mask == 0))
+    counts.add(predicted, frame.mask, frame.unlit_bright_objects)
     return predicted
 
 
@@ -190,7 +190,7 @@ def run_video(args: argparse.Namespace, width: int, height: int) -> int:
                 if k < VIDEO_WARM_UP_FRAMES:
                     continue
                 depths.append(result.reference_frames)
-                truth, objects = frame.mask, frame.bright_object_mask & (frame.mask == 0)
+                truth, objects = frame.mask, frame.unlit_bright_objects
                 predictions = {
                     "video": result.mask,
                     "single-image": mask_from_probability(single.probability(frame.image), args.threshold),

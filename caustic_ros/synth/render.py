@@ -63,6 +63,18 @@ class SynthFrame:
     family: str
     time_s: float
 
+    @property
+    def unlit_bright_objects(self) -> np.ndarray:
+        """``(H, W) bool``: bright-object pixels on which no caustic falls, the pixels that a
+        caustic segmenter must leave unflagged.
+
+        Both the mask and the light decide: a caustic line across a white stone often
+        saturates the image, so the difference to the reference, and with it the mask,
+        misses light that does fall there. Only pixels that receive no more sunlight than
+        under a calm surface count.
+        """
+        return self.bright_object_mask & (self.mask == 0) & (self.irradiance <= 1.0)
+
 
 @lru_cache(maxsize=4)
 def cached_seabed(spec: SeabedSpec) -> Seabed:

@@ -235,7 +235,7 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
         sample = CausticSample(sample_id=f"synth_{index:05d}", split="synthetic", image_path=_NO_PATH,
                                mask_path=_NO_PATH, family=family)
         images.append(LabelledImage(image=frame.image, mask=frame.mask > 0, sample=sample,
-                                    bright=frame.bright_object_mask & (frame.mask == 0)))
+                                    bright=frame.unlit_bright_objects))
         if progress:
             progress(index + 1, count)
     return images
@@ -283,7 +283,7 @@ def render_synthetic_sequences(families: Sequence[str], count: int, *, size: tup
             sample = CausticSample(sample_id=f"synth_seq{sequence:04d}_{frame_index:02d}", split="synthetic",
                                    image_path=_NO_PATH, mask_path=_NO_PATH, family=family)
             images.append(LabelledImage(image=np.dstack([frame.image, reference]), mask=frame.mask > 0,
-                                        sample=sample, bright=frame.bright_object_mask & (frame.mask == 0)))
+                                        sample=sample, bright=frame.unlit_bright_objects))
             if progress:
                 progress(len(images), count)
         sequence += 1

@@ -41,7 +41,7 @@ def test_on_held_out_families_the_model_beats_the_threshold_baseline_by_far(ship
     model, baseline = ConfusionCounts(), ConfusionCounts()
     for family in held_out_families(shipped.metadata, SCENE_FAMILIES):
         for frame in render_eval_frames(family, 2, 320, 240, seed=424242):
-            bright_clean = frame.bright_object_mask & (frame.mask == 0)
+            bright_clean = frame.unlit_bright_objects
             model.add(mask_from_probability(shipped.probability(frame.image)), frame.mask, bright_clean)
             baseline.add(mask_from_probability(ThresholdSegmenter().probability(frame.image)), frame.mask)
     assert model.scores().caustic_f1 > 0.6  # a regression guard; caustic-ros eval reports the figure

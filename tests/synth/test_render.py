@@ -105,3 +105,18 @@ def test_a_camera_outside_the_water_is_refused() -> None:
     pose[2, 3] = config.water_depth_m + 0.5
     with pytest.raises(GeometryError):
         render_frame(config, time_s=0.0, camera=CAMERA, pose=pose)
+
+
+def test_unlit_bright_objects_leave_out_object_pixels_that_caustic_light_reaches() -> None:
+    # On white objects a caustic often saturates the image: the mask misses it, the light does not.
+    unlit_total = missed_light = 0
+    for seed in range(3):
+        frame = render_frame(_config("mixed_bright", seed), time_s=0.0, camera=CAMERA)
+        unlit = frame.unlit_bright_objects
+        assert not np.any(unlit & ~frame.bright_object_mask)
+        assert not np.any(unlit & (frame.mask > 0))
+        assert np.all(frame.irradiance[unlit] <= 1.0)
+        unlit_total += int(unlit.sum())
+        missed_light += int(np.count_nonzero(frame.bright_object_mask & (frame.mask == 0) & ~unlit))
+    assert unlit_total > 0
+    assert missed_light > 0
