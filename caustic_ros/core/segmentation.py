@@ -223,8 +223,12 @@ class OnnxSegmenter:
         shrinking = size[0] * size[1] < width * height
         return cv2.resize(bgr, size, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
 
-    def working_probability(self, bgr: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        """Probability of an image already at the working size (see :meth:`probability`)."""
+    def working_probability(self, bgr: np.ndarray, reference: np.ndarray | None = None, *,
+                            full_frame: bool = False) -> np.ndarray:
+        """Probability of an image already at the working size (see :meth:`probability`).
+
+        ``full_frame`` runs one pass even where the segmenter is set to the sliding window.
+        """
         if self.takes_reference:
             height, width = bgr.shape[:2]
             if reference is None:
@@ -236,7 +240,7 @@ class OnnxSegmenter:
                 raise ModelError(msg)
         else:
             reference = None
-        if self.sliding_window:
+        if self.sliding_window and not full_frame:
             return self._sliding_window(bgr, reference)
         references = None if reference is None else _reference_tensor(reference[None])
         return self._run(self._to_tensor(bgr[None]), references)[0]

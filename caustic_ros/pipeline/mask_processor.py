@@ -91,10 +91,11 @@ class MaskProcessor:
         )
         #: With a video model: the shipped single-image model, which masks caustics for
         #: registration (the video model was trained on references registered with it) and
-        #: masks every frame that has no earlier frames yet, and photographs. It runs on
-        #: images already at the working size (or the first pass's smaller one).
+        #: masks every frame that has no earlier frames yet, and photographs (all frames
+        #: with ``temporal_frames`` 0). It runs on images already at the working size (or
+        #: the first pass's smaller one).
         self.single: OnnxSegmenter | None = None
-        if isinstance(self.segmenter, OnnxSegmenter) and self.segmenter.takes_reference and config.temporal_frames:
+        if isinstance(self.segmenter, OnnxSegmenter) and self.segmenter.takes_reference:
             self.single = OnnxSegmenter(default_model_path(), threads=config.threads,
                                         sliding_window=config.sliding_window, inference_long_side=0)
         self._histories: dict[str, TemporalReference] = {}
@@ -103,7 +104,7 @@ class MaskProcessor:
     @property
     def temporal(self) -> bool:
         """Frames of a stream are segmented with their temporal reference (in time order, one at a time)."""
-        return self.single is not None
+        return self.single is not None and self.config.temporal_frames > 0
 
     def history(self, stream: str) -> TemporalReference:
         """The temporal history of one camera stream."""
@@ -127,12 +128,14 @@ class MaskProcessor:
             assert isinstance(self.segmenter, OnnxSegmenter)
             bgr = to_bgr8(image)
             working = self.segmenter.to_working_size(bgr)
-            if stamp_s is None:
+            if stamp_s is None or not self.temporal:
                 probability = self.single.working_probability(working)
             else:
                 history = self.history(stream)
+                # The registration was tuned on the full-frame first pass; 128 px tiles of a
+                # 320 px image would see too little of each caustic cell.
                 reference = history.reference(working, stamp_s, self.single.working_probability(
-                    _shrink(working, FIRST_PASS_LONG_SIDE)))
+                    _shrink(working, FIRST_PASS_LONG_SIDE), full_frame=True))
                 depth = history.depth
                 probability = (self.segmenter.working_probability(working, reference) if depth
                                else self.single.working_probability(working))

@@ -64,11 +64,26 @@ def test_photographs_and_first_frames_are_masked_by_the_single_image_model(video
     assert np.array_equal(first.mask, photo.mask)
 
 
-def test_no_earlier_frames_means_no_history(video_model, dive):
+def test_no_earlier_frames_means_every_frame_goes_to_the_single_image_model(video_model, dive):
     processor = MaskProcessor(MaskConfig(model_path=str(video_model), temporal_frames=0, threads=1))
-    assert not processor.temporal and processor.single is None
-    _, frame = dive[0]
-    assert processor.process(frame.image, stream="cam", stamp_s=1.0).reference_frames == 0
+    assert not processor.temporal
+    single = OnnxSegmenter(default_model_path(), threads=1)
+    for k, (_, frame) in enumerate(dive[:3]):
+        result = processor.process(frame.image, stream="cam", stamp_s=0.1 * k)
+        assert result.reference_frames == 0 and result.reference is None
+        assert np.array_equal(result.mask > 0, single.probability(frame.image) >= 0.5)
+
+
+def test_the_first_pass_runs_full_frame_even_with_the_sliding_window(video_model, dive):
+    tiled = MaskProcessor(MaskConfig(model_path=str(video_model), sliding_window=True, threads=1))
+    full = MaskProcessor(MaskConfig(model_path=str(video_model), threads=1))
+    for k, (_, frame) in enumerate(dive[:6]):
+        tiled_result = tiled.process(frame.image, stream="cam", stamp_s=0.3 * k)
+        full_result = full.process(frame.image, stream="cam", stamp_s=0.3 * k)
+        assert tiled_result.reference_frames == full_result.reference_frames
+        if full_result.reference is not None:
+            assert np.array_equal(tiled_result.reference, full_result.reference)
+    assert full_result.reference_frames > 0
 
 
 def test_a_single_image_model_ignores_the_temporal_settings():
