@@ -27,7 +27,8 @@ caustic_mask_node:
     # Video models only (a model_path trained with caustic-ros train --arch causticnet_video):
     # the darkest view of up to this many earlier frames of the same camera, registered onto
     # the current one, goes in next to each frame (caustics move, the seabed does not).
-    # 0 = every frame on its own. The shipped model is a single-image model and ignores it.
+    # 0 = every frame on its own, masked by the shipped single-image model. The shipped model
+    # is a single-image model and ignores it.
     temporal_frames: 4
     # Least time in s between those earlier frames (caustics need a few tenths of a second to move on).
     temporal_interval_s: 0.25

@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "the params file")
     parser.add_argument("--temporal-frames", type=int, metavar="N",
                         help="video models: earlier frames in each camera's temporal reference, 0 = each frame "
-                             "on its own; overrides the params file")
+                             "on its own, by the single-image model; overrides the params file")
     parser.add_argument("--probability", action="store_true", help="also write <cam>/caustic_probability")
     parser.add_argument("--workers", type=int, default=2,
                         help="frames decoded and masked side by side while the bag is written (0: all in one "

@@ -47,7 +47,7 @@ MASK_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("temporal_frames", TemporalConfig.frames, "video models only (a model_path trained with "
                   "caustic-ros train --arch causticnet_video): earlier frames of the same camera, registered "
                   "onto the current one, whose darkest view tells seabed from moving caustics; 0 = every frame "
-                  "on its own", 0, 16),
+                  "on its own, by the shipped single-image model", 0, 16),
     ParameterSpec("temporal_interval_s", TemporalConfig.interval_s, "video models only: least time between the "
                   "earlier frames kept; caustics need a few tenths of a second to move on", 0.0, 10.0),
     ParameterSpec("threshold", 0.5, "caustic probability at or above which a pixel is masked", 0.01, 0.99),
