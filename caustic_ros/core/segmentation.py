@@ -79,6 +79,13 @@ def probability_to_mono8(probability: np.ndarray) -> np.ndarray:
     return (np.clip(probability, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
+#: Level of the thresholding baseline on the image's own lightness range (1st to 99.5th
+#: percentile). 0.4 gives its best caustic F1 on the synthetic training families (0.70;
+#: 0.35: 0.69, 0.5: 0.65, 0.75: 0.31), and there it flags about half of the white stones,
+#: shells and targets, as the paper found thresholding to do.
+THRESHOLD_LEVEL = 0.4
+
+
 class ThresholdSegmenter:
     """The paper's thresholding baseline (Table 2): bright pixels are caustics.
 
@@ -88,7 +95,7 @@ class ThresholdSegmenter:
 
     name = "threshold"
 
-    def __init__(self, level: float = 0.75, *, adaptive: bool = True) -> None:
+    def __init__(self, level: float = THRESHOLD_LEVEL, *, adaptive: bool = True) -> None:
         if not 0.0 < level < 1.0:
             msg = f"threshold level must be in (0, 1), got {level}"
             raise ConfigError(msg)
@@ -354,7 +361,7 @@ def make_segmenter(
     sliding_window: bool = False,
     inference_scale: float = 1.0,
     inference_long_side: int = DEFAULT_INFERENCE_LONG_SIDE,
-    threshold_level: float = 0.75,
+    threshold_level: float = THRESHOLD_LEVEL,
 ) -> Segmenter:
     """Build a segmenter by name: ``onnx`` (a contract-following model) or ``threshold``."""
     if kind == "onnx":

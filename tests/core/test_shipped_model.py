@@ -37,13 +37,17 @@ def test_the_shipped_model_carries_its_contract_and_training_families(shipped: O
 
 
 @pytest.mark.slow
-def test_on_held_out_families_the_model_beats_the_threshold_baseline_by_far(shipped: OnnxSegmenter) -> None:
+def test_on_held_out_families_the_model_beats_the_threshold_baseline(shipped: OnnxSegmenter) -> None:
     model, baseline = ConfusionCounts(), ConfusionCounts()
-    for family in held_out_families(shipped.metadata, SCENE_FAMILIES):
+    for family in held_out_families(shipped.metadata, SCENE_FAMILIES) + ("mixed_bright",):
         for frame in render_eval_frames(family, 2, 320, 240, seed=424242):
             bright_clean = frame.unlit_bright_objects
             model.add(mask_from_probability(shipped.probability(frame.image)), frame.mask, bright_clean)
-            baseline.add(mask_from_probability(ThresholdSegmenter().probability(frame.image)), frame.mask)
-    assert model.scores().caustic_f1 > 0.6  # a regression guard; caustic-ros eval reports the figure
-    assert model.scores().caustic_f1 > baseline.scores().caustic_f1 + 0.2
+            baseline.add(mask_from_probability(ThresholdSegmenter().probability(frame.image)), frame.mask,
+                         bright_clean)
+    # Regression guards; caustic-ros eval reports the figures.
+    assert model.scores().caustic_f1 > 0.6
     assert model.scores().non_caustic_f1 > 0.9
+    assert model.scores().caustic_f1 > baseline.scores().caustic_f1
+    # What the network is for: bright stones, shells and targets are not caustics.
+    assert model.scores().bright_false_positive < 0.1 < 0.3 < baseline.scores().bright_false_positive
