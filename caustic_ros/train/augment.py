@@ -3,8 +3,8 @@
 The synthetic world varies seabeds and caustics; this module varies the camera and the
 water: scale (caustic line width), orientation, colour casts, exposure, contrast, haze,
 uneven lighting (vignetting, lamp fall-off, light fading across an oblique view), blur,
-sensor noise, monochrome cameras and JPEG re-compression. Geometric changes are applied to the mask
-too; photometric ones only to the image. numpy/cv2 only.
+sensor noise, monochrome cameras and JPEG re-compression. Geometric changes are applied to
+the mask too; photometric ones only to the image. numpy/cv2 only.
 """
 
 from __future__ import annotations

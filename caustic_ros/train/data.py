@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -22,6 +23,9 @@ from caustic_ros.datasets.errors import DatasetError
 from caustic_ros.datasets.patches import sliding_window_corners
 from caustic_ros.datasets.rcaustic import CausticSample, LabelledImage, load_sample
 from caustic_ros.train.augment import AugmentConfig, augmented_patch
+
+if TYPE_CHECKING:
+    from caustic_ros.synth.render import SynthFrame
 
 #: Path of in-memory synthetic samples, which have no file.
 _NO_PATH = Path()
@@ -194,6 +198,16 @@ def validation_batches(images: Sequence[LabelledImage], *, patch_size: int, max_
             for i in range(0, len(patches), batch_size)]
 
 
+def weighted_bright_objects(frame: SynthFrame) -> np.ndarray:
+    """The bright-object pixels a synthetic frame's loss weighs (``--bright-weight``).
+
+    Every one outside the mask counts, also those a caustic reaches but saturates (which
+    evaluation leaves out, see ``SynthFrame.unlit_bright_objects``): trained on the unlit
+    ones alone, the same recipe flagged 6.5 % of them on held-out scenes instead of 3.2 %.
+    """
+    return frame.bright_object_mask & (frame.mask == 0)
+
+
 #: Share of rendered training frames seen from a forward-looking camera, tilted this far
 #: from nadir (the scenes themselves tilt 0-20 degrees): ROV cameras often look ahead, and
 #: the shipped model lost 2 points of caustic F1 at 40 degrees.
@@ -246,7 +260,7 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
         sample = CausticSample(sample_id=f"synth_{index:05d}", split="synthetic", image_path=_NO_PATH,
                                mask_path=_NO_PATH, family=family)
         images.append(LabelledImage(image=frame.image, mask=frame.mask > 0, sample=sample,
-                                    bright=frame.unlit_bright_objects))
+                                    bright=weighted_bright_objects(frame)))
         if progress:
             progress(index + 1, count)
     return images
@@ -294,7 +308,7 @@ def render_synthetic_sequences(families: Sequence[str], count: int, *, size: tup
             sample = CausticSample(sample_id=f"synth_seq{sequence:04d}_{frame_index:02d}", split="synthetic",
                                    image_path=_NO_PATH, mask_path=_NO_PATH, family=family)
             images.append(LabelledImage(image=np.dstack([frame.image, reference]), mask=frame.mask > 0,
-                                        sample=sample, bright=frame.unlit_bright_objects))
+                                        sample=sample, bright=weighted_bright_objects(frame)))
             if progress:
                 progress(len(images), count)
         sequence += 1
