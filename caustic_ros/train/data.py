@@ -208,22 +208,14 @@ def weighted_bright_objects(frame: SynthFrame) -> np.ndarray:
     return frame.bright_object_mask & (frame.mask == 0)
 
 
-#: Share of rendered training frames seen from a forward-looking camera, tilted this far
-#: from nadir (the scenes themselves tilt 0-20 degrees): ROV cameras often look ahead, and
-#: the shipped model lost 2 points of caustic F1 at 40 degrees.
-OBLIQUE_SHARE = 0.25
-OBLIQUE_TILT_DEG = (20.0, 45.0)
-
-
 def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[int, int], seed: int,
                             frames_per_scene: int = 3,
                             progress: Callable[[int, int], None] | None = None) -> list[LabelledImage]:
     """Render ``count`` labelled frames of the synthetic world in memory, families in turn.
 
     Each scene gives ``frames_per_scene`` frames at other wave times, positions and
-    headings; the camera's field of view varies from 50 to 95 degrees, a quarter of the
-    frames look ahead (:data:`OBLIQUE_TILT_DEG`), and the frames go through JPEG as camera
-    files do, before the ground truth is made.
+    headings; the camera's field of view varies from 50 to 95 degrees and the frames go
+    through JPEG as camera files do, before the ground truth is made.
 
     Args:
         families: scene families (:data:`caustic_ros.synth.seabed.SCENE_FAMILIES`).
@@ -249,10 +241,7 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
             config = sample_scene_config(family, rng)
         assert config is not None
         camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(50.0, 95.0)))
-        viewed = config
-        if rng.random() < OBLIQUE_SHARE:
-            viewed = dataclasses.replace(config, camera_tilt_deg=float(rng.uniform(*OBLIQUE_TILT_DEG)))
-        pose = nominal_pose(viewed, x_m=float(rng.uniform(0, config.seabed.size_m)),
+        pose = nominal_pose(config, x_m=float(rng.uniform(0, config.seabed.size_m)),
                             y_m=float(rng.uniform(0, config.seabed.size_m)),
                             heading_rad=float(rng.uniform(0, 2 * np.pi)))
         frame = render_frame(config, time_s=float(rng.uniform(0.0, 600.0)), camera=camera, pose=pose,
