@@ -2,9 +2,8 @@
 
 The synthetic world varies seabeds and caustics; this module varies the camera and the
 water: scale (caustic line width), orientation, colour casts, exposure, contrast, haze,
-uneven lighting (vignetting, lamp fall-off, light fading across an oblique view), blur,
-sensor noise, monochrome cameras and JPEG re-compression. Geometric changes are applied to
-the mask too; photometric ones only to the image. numpy/cv2 only.
+blur, sensor noise and JPEG re-compression. Geometric changes are applied to the mask
+too; photometric ones only to the image. numpy/cv2 only.
 """
 
 from __future__ import annotations
@@ -27,11 +26,8 @@ class AugmentConfig:
         colour_probability: per-channel gains with a blue-green bias and a hue shift.
         exposure_probability: exposure, gamma and contrast changes.
         haze_probability: blend towards a blue-green veil (backscatter, turbidity).
-        shading_probability: a smooth gain over the patch: a radial fall-off and a linear
-            gradient in a random direction.
         blur_probability: defocus, Gaussian or motion blur.
         noise_probability: Gaussian plus signal-dependent (Poisson-like) noise.
-        grey_probability: the luminance in all three channels, as a mono camera gives it.
         jpeg_probability: JPEG re-compression at a random quality.
     """
 
@@ -43,20 +39,15 @@ class AugmentConfig:
     colour_probability: float = 0.5
     exposure_probability: float = 0.5
     haze_probability: float = 0.2
-    # Without these two, vignetting cost the shipped model 4 points of caustic F1 and a
-    # monochrome camera doubled its false positives on bright objects.
-    shading_probability: float = 0.3
     blur_probability: float = 0.15
     noise_probability: float = 0.3
-    grey_probability: float = 0.1
     jpeg_probability: float = 0.3
 
     @classmethod
     def none(cls) -> AugmentConfig:
         """Plain crops: for validation."""
         return cls(scale_range=(1.0, 1.0), flip_rotate=False, colour_probability=0.0, exposure_probability=0.0,
-                   haze_probability=0.0, shading_probability=0.0, blur_probability=0.0, noise_probability=0.0,
-                   grey_probability=0.0, jpeg_probability=0.0)
+                   haze_probability=0.0, blur_probability=0.0, noise_probability=0.0, jpeg_probability=0.0)
 
 
 def augmented_patch(image: np.ndarray, mask: np.ndarray, size: int, rng: np.random.Generator,
@@ -105,8 +96,6 @@ def photometric(image: np.ndarray, rng: np.random.Generator, config: AugmentConf
         veil = np.array([rng.uniform(0.35, 0.75), rng.uniform(0.35, 0.75), rng.uniform(0.05, 0.35)], np.float32)
         transmission = np.float32(rng.uniform(0.55, 0.95))
         linear = linear * transmission + veil * (1.0 - transmission)
-    if rng.random() < config.shading_probability:
-        linear = linear * _shading(linear.shape[:2], rng)[..., None]
     if rng.random() < config.exposure_probability:
         linear = linear * np.float32(2.0 ** rng.uniform(-1.2, 0.8))
         mean = linear.mean()
@@ -120,8 +109,6 @@ def photometric(image: np.ndarray, rng: np.random.Generator, config: AugmentConf
         noise = rng.standard_normal(linear.shape, dtype=np.float32)
         linear = linear + noise * (sigma + shot * np.sqrt(np.clip(linear, 0.0, 1.0)))
     out = (np.clip(linear, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-    if rng.random() < config.grey_probability:
-        out = cv2.cvtColor(cv2.cvtColor(out, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
     if rng.random() < config.jpeg_probability:
         ok, encoded = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(25, 96))])
         if ok:
@@ -176,19 +163,6 @@ def _hue_shift(image: np.ndarray, degrees: float) -> np.ndarray:
     hue = (hsv[:, :, 0].astype(np.int16) + int(round(degrees / 2.0))) % 180
     hsv[:, :, 0] = hue.astype(np.uint8)
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
-
-
-def _shading(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
-    """A smooth ``(H, W) float32`` gain, 1 at most near a random centre, down to about 0.3."""
-    height, width = shape
-    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
-    u = (xx - width / 2.0) / max(width, height)
-    v = (yy - height / 2.0) / max(width, height)
-    cu, cv = (float(c) for c in rng.uniform(-0.4, 0.4, size=2))
-    radial = 1.0 - float(rng.uniform(0.0, 1.4)) * ((u - cu) ** 2 + (v - cv) ** 2)
-    angle = float(rng.uniform(0.0, 2.0 * np.pi))
-    gradient = 1.0 + float(rng.uniform(-0.5, 0.5)) * (u * np.cos(angle) + v * np.sin(angle))
-    return np.clip(radial * gradient, 0.3, 1.2).astype(np.float32)
 
 
 def _blur(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:

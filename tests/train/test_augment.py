@@ -20,8 +20,7 @@ def test_geometric_augmentation_keeps_the_mask_on_the_bright_pixels() -> None:
     image, mask = _striped()
     rng = np.random.default_rng(0)
     geometric_only = AugmentConfig(colour_probability=0, exposure_probability=0, haze_probability=0,
-                                   shading_probability=0, blur_probability=0, noise_probability=0,
-                                   grey_probability=0, jpeg_probability=0)
+                                   blur_probability=0, noise_probability=0, jpeg_probability=0)
     seen_caustic = 0
     for _ in range(30):
         patch, patch_mask = augmented_patch(image, mask, 64, rng, geometric_only)
@@ -40,8 +39,8 @@ def test_zooming_out_makes_lines_thinner() -> None:
     for scale in (0.5, 2.0):
         config = AugmentConfig.none()
         config = AugmentConfig(scale_range=(scale, scale), flip_rotate=False, colour_probability=0,
-                               exposure_probability=0, haze_probability=0, shading_probability=0,
-                               blur_probability=0, noise_probability=0, grey_probability=0, jpeg_probability=0)
+                               exposure_probability=0, haze_probability=0, blur_probability=0,
+                               noise_probability=0, jpeg_probability=0)
         rng = np.random.default_rng(5)
         for _ in range(100):
             _, patch_mask = augmented_patch(image, mask, 64, rng, config)
@@ -73,30 +72,3 @@ def test_no_augmentation_is_a_plain_crop() -> None:
     values = {tuple(v) for v in patch.reshape(-1, 3)}
     assert values <= {(60, 60, 60), (230, 230, 230)}
     assert np.array_equal(patch_mask, patch[..., 0] == 230)
-
-
-def _only(**probabilities: float) -> AugmentConfig:
-    off = dict(colour_probability=0, exposure_probability=0, haze_probability=0, shading_probability=0,
-               blur_probability=0, noise_probability=0, grey_probability=0, jpeg_probability=0)
-    return AugmentConfig(**{**off, **probabilities})
-
-
-def test_shading_is_a_smooth_gain_that_darkens_part_of_the_patch() -> None:
-    flat = np.full((96, 128, 3), 200, np.uint8)
-    darkest = []
-    for seed in range(8):
-        shaded = photometric(flat, np.random.default_rng(seed), _only(shading_probability=1.0)).astype(np.float32)
-        assert np.all(shaded[..., 0] == shaded[..., 2])  # a gain, no colour
-        assert shaded.max() <= 200 * 1.2 + 1 and shaded.min() >= 200 * 0.3 - 1
-        # Smooth: neighbouring pixels differ by at most a few grey levels.
-        assert np.abs(np.diff(shaded[..., 0], axis=1)).max() <= 4
-        darkest.append(shaded.min())
-    assert min(darkest) < 150
-
-
-def test_grey_gives_a_mono_camera_image() -> None:
-    image, _ = _striped()
-    image[..., 0] = 20  # a coloured image
-    grey = photometric(image, np.random.default_rng(0), _only(grey_probability=1.0))
-    assert np.array_equal(grey[..., 0], grey[..., 1]) and np.array_equal(grey[..., 1], grey[..., 2])
-    assert not np.array_equal(grey, image)
