@@ -222,6 +222,7 @@ class CausticMaskNode(Node):
         statuses = []
         for channel in sorted(self._channels, key=lambda c: c.namespace):
             snap = channel.stats.snapshot(now)
+            history = self._processor.history(channel.namespace) if self._processor.temporal else None
             values = {
                 "rate_hz": f"{snap.rate_hz:.2f}",
                 "latency_mean_ms": f"{snap.latency_mean_ms:.1f}",
@@ -233,8 +234,8 @@ class CausticMaskNode(Node):
                 "frames_failed": str(snap.failed),
                 "window_s": f"{channel.stats.window_s:g}",
                 "segmenter": self._processor.segmenter.name,
-                "temporal_reference_frames": str(self._temporal_depth(channel.namespace)),
-                "temporal_resets": str(self._temporal_resets(channel.namespace)),
+                "temporal_reference_frames": str(history.depth if history is not None else 0),
+                "temporal_resets": str(history.resets if history is not None else 0),
                 "last_error": snap.last_error,
             }
             statuses.append(DiagnosticStatus(
@@ -242,14 +243,6 @@ class CausticMaskNode(Node):
                 message=snap.summary, hardware_id=channel.namespace,
                 values=[KeyValue(key=k, value=v) for k, v in values.items()]))
         return statuses
-
-    def _temporal_depth(self, namespace: str) -> int:
-        processor = self._processor
-        return processor.history(namespace).depth if processor.temporal else 0
-
-    def _temporal_resets(self, namespace: str) -> int:
-        processor = self._processor
-        return processor.history(namespace).resets if processor.temporal else 0
 
     def _publish_diagnostics(self) -> None:
         array = DiagnosticArray(status=self.diagnostic_statuses())

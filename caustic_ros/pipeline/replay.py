@@ -508,10 +508,10 @@ def _summarise(input_path: Path, output_path: Path, input_format: str, byte_iden
                messages_out: int, stage: _MaskStage, damage: BagDamage | None, wall: float,
                processor: MaskProcessor, workers: int, warnings: Sequence[str]) -> ReplaySummary:
     reports = []
+    temporal = processor.temporal
     for stream in stage.streams.values():
         frames_here = stage.frames[stream.camera]
         coverage = stage.coverage_sum[stream.camera] / frames_here if frames_here else None
-        temporal = processor.temporal
         reports.append(CameraReport(
             camera=stream.camera, image_topic=stream.image_topic, frames=frames_here,
             rejected=stage.rejected[stream.camera], mask_coverage_mean=coverage,
