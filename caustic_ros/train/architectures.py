@@ -29,7 +29,6 @@ from caustic_ros.errors import ConfigError
 ARCHITECTURES = (
     "causticnet",
     "causticnet_video",
-    "causticnet_wide",
     "unet",
     "segnet",
     "fcn_resnet50",
@@ -71,7 +70,6 @@ class ArchitectureInfo:
 _INFO = {
     "causticnet": ArchitectureInfo("causticnet", "probability", 1, False),
     "causticnet_video": ArchitectureInfo("causticnet_video", "probability", 1, False, reference=True),
-    "causticnet_wide": ArchitectureInfo("causticnet_wide", "probability", 1, False),
     "unet": ArchitectureInfo("unet", "probability", 16, True),
     "segnet": ArchitectureInfo("segnet", "probability", 32, True),
     "fcn_resnet50": ArchitectureInfo("fcn_resnet50", "logits2", 1, True),
@@ -105,8 +103,6 @@ def build_model(name: str = DEFAULT_ARCHITECTURE) -> nn.Module:
         return CausticNet()
     if name == "causticnet_video":
         return CausticNet(in_channels=4)
-    if name == "causticnet_wide":
-        return CausticNet(context_width=96, peak_context=True)
     if name == "unet":
         return UNet()
     if name == "segnet":
@@ -173,23 +169,16 @@ class CausticNet(nn.Module):
       separable block, back to 1/2, then a 1-channel logit that is bilinearly upsampled to the input size.
 
     Every upsampling uses the skip's own size, so any ``H, W`` works (no padding).
-
-    ``causticnet_wide`` widens the 1/8 stage (where a channel costs a sixteenth of one at
-    1/2) and lets the global gate see each feature's peak as well as its mean: the ground
-    truth is scaled by the frame's brightest caustic, which a mean blurs away.
     """
 
-    def __init__(self, width: int = 16, in_channels: int = 3, *, context_width: int | None = None,
-                 peak_context: bool = False) -> None:
+    def __init__(self, width: int = 16, in_channels: int = 3) -> None:
         super().__init__()
-        c1, c2 = width, 2 * width
-        c3 = context_width or 4 * width
+        c1, c2, c3 = width, 2 * width, 4 * width
         self.stem = _conv_bn_relu(in_channels, c1, stride=2)                                     # 1/2
         self.down2 = nn.Sequential(SeparableBlock(c1, c2, stride=2), SeparableBlock(c2, c2))  # 1/4
         self.down3 = SeparableBlock(c2, c3, stride=2)                                  # 1/8
         self.context = nn.Sequential(*(SeparableBlock(c3, c3, dilation=d) for d in (1, 2, 4, 8)))
-        self.global_context = _PeakContext(c3) if peak_context else nn.Sequential(
-            nn.AdaptiveAvgPool2d(1), nn.Conv2d(c3, c3, 1), nn.Sigmoid())
+        self.global_context = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Conv2d(c3, c3, 1), nn.Sigmoid())
         # Project to the skip's width at the coarse resolution, then add: far cheaper than
         # concatenating and mixing at the fine one.
         self.project3 = nn.Sequential(nn.Conv2d(c3, c2, 1, bias=False), nn.BatchNorm2d(c2))
@@ -210,18 +199,6 @@ class CausticNet(nn.Module):
         half = self.fuse1(F.relu(up + half))
         logit = self.head(half)
         return F.interpolate(logit, size=image.shape[-2:], mode="bilinear", align_corners=False)
-
-
-class _PeakContext(nn.Module):
-    """Channel gate from each feature's frame mean and frame maximum."""
-
-    def __init__(self, channels: int) -> None:
-        super().__init__()
-        self.gate = nn.Sequential(nn.Conv2d(2 * channels, channels, 1), nn.Sigmoid())
-
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
-        pooled = torch.cat([F.adaptive_avg_pool2d(features, 1), F.adaptive_max_pool2d(features, 1)], dim=1)
-        return self.gate(pooled)
 
 
 # --------------------------------------------------------------------------------------
