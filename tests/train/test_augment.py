@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -37,10 +39,7 @@ def test_zooming_out_makes_lines_thinner() -> None:
     image, mask = _striped()
     widths = {}
     for scale in (0.5, 2.0):
-        config = AugmentConfig.none()
-        config = AugmentConfig(scale_range=(scale, scale), flip_rotate=False, colour_probability=0,
-                               exposure_probability=0, haze_probability=0, blur_probability=0,
-                               noise_probability=0, jpeg_probability=0)
+        config = dataclasses.replace(AugmentConfig.none(), scale_range=(scale, scale))
         rng = np.random.default_rng(5)
         for _ in range(100):
             _, patch_mask = augmented_patch(image, mask, 64, rng, config)
