@@ -22,7 +22,7 @@ setup(
     install_requires=["setuptools"],
     extras_require={
         "train": ["torch", "torchvision", "onnx"],
-        "eval": ["matplotlib"],
+        "eval": ["matplotlib", "pycolmap==4.2.1"],
     },
     zip_safe=False,
     maintainer="caustic_ros developers",
