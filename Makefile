@@ -5,6 +5,7 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check
 SETUP_STAMP := $(VENV)/.stamp-runtime
 TRAIN_STAMP := $(VENV)/.stamp-train
+EVAL_STAMP := $(VENV)/.stamp-eval
 DEMO_OUT ?= out/demo
 
 .PHONY: setup setup-train demo test test-compat bench eval clean
@@ -19,8 +20,12 @@ $(SETUP_STAMP): requirements/runtime.txt setup.py
 
 setup-train: $(TRAIN_STAMP)
 
-$(TRAIN_STAMP): $(SETUP_STAMP) requirements/train.txt requirements/test.txt
+$(TRAIN_STAMP): $(SETUP_STAMP) requirements/train.txt requirements/test.txt requirements/eval.txt
 	$(PIP) install -q -r requirements/train.txt -r requirements/test.txt
+	touch $@
+
+$(EVAL_STAMP): $(SETUP_STAMP) requirements/eval.txt
+	$(PIP) install -q -r requirements/eval.txt
 	touch $@
 
 demo: $(SETUP_STAMP)
@@ -50,10 +55,10 @@ test-compat: $(COMPAT_STAMP)
 		'numpy', numpy.__version__, 'OpenCV', cv2.__version__)"
 	$(COMPAT_PY) -m pytest tests --ignore=tests/train -k "not cross_family"
 
-bench: $(SETUP_STAMP)
+bench: $(EVAL_STAMP)
 	$(VENV)/bin/caustic-ros bench
 
-eval: $(SETUP_STAMP)
+eval: $(EVAL_STAMP)
 	$(VENV)/bin/caustic-ros eval
 
 clean:
