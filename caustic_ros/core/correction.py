@@ -337,7 +337,8 @@ def _pair_disparity(target: Keyframe, source: Keyframe, geometry: PairGeometry,
                                geometry.rectify(grey_image(source.image), source=True),
                                disparity_range=geometry.disparity_range,
                                left_invalid=caustic_target | ~inside_target,
-                               right_invalid=caustic_source | ~inside_source, config=config.disparity)
+                               right_invalid=caustic_source | ~inside_source, config=config.disparity,
+                               fill_right=False)
 
 
 def _widened(mask: np.ndarray, margin_px: int) -> np.ndarray:

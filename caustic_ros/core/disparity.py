@@ -21,7 +21,6 @@ numpy/cv2 only.
 from __future__ import annotations
 
 import dataclasses
-import warnings
 
 import cv2
 import numpy as np
@@ -185,11 +184,14 @@ def fill_gaps_8_directions(disparity: np.ndarray) -> np.ndarray:
         skewed = _skew(values, anti)
         candidates.append(_unskew(_propagate_down(skewed), values.shape, anti))
         candidates.append(_unskew(_propagate_down(skewed[::-1])[::-1], values.shape, anti))
-    stack = np.stack([candidate[gaps] for candidate in candidates])  # (8, G)
+    stack = np.sort(np.stack([candidate[gaps] for candidate in candidates]), axis=0)  # (8, G), NaNs last
+    count = np.isfinite(stack).sum(axis=0)
+    columns = np.arange(stack.shape[1])
+    low = stack[np.maximum(count - 1, 0) // 2, columns]  # the middle value, or the lower of two
+    high = stack[np.minimum(count // 2, len(stack) - 1), columns]
+    median = np.where(count % 2 == 1, low, 0.5 * (low + high))
     filled = values.copy()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: no direction met a value
-        filled[gaps] = np.nanmedian(stack, axis=0)
+    filled[gaps] = np.where(count > 0, median, np.nan)
     return filled
 
 
@@ -201,7 +203,7 @@ def _matching_image(grey: np.ndarray, config: DisparityConfig) -> np.ndarray:
 
 def rectified_disparity(left: np.ndarray, right: np.ndarray, *, disparity_range: tuple[float, float],
                         left_invalid: np.ndarray | None = None, right_invalid: np.ndarray | None = None,
-                        config: DisparityConfig = DisparityConfig()) -> DisparityResult:
+                        config: DisparityConfig = DisparityConfig(), fill_right: bool = True) -> DisparityResult:
     """Both disparity maps of a rectified pair, checked left/right and filled.
 
     Args:
@@ -211,6 +213,8 @@ def rectified_disparity(left: np.ndarray, right: np.ndarray, *, disparity_range:
         left_invalid, right_invalid: ``(H, W) bool`` pixels whose match is not to be
             trusted (caustics, outside the original image); their disparities are filled.
         config: matcher and post-processing.
+        fill_right: fill and smooth the right map too (off when only the left is used:
+            the right then only serves the consistency check and is returned checked).
 
     Returns:
         Filled disparities for both images; NaN where nothing could be filled.
@@ -245,7 +249,7 @@ def rectified_disparity(left: np.ndarray, right: np.ndarray, *, disparity_range:
     left_checked = np.where(left_ok, left_raw, np.nan).astype(np.float32)
     right_checked = np.where(right_ok, right_raw, np.nan).astype(np.float32)
     left_filled = _median(fill_gaps_8_directions(left_checked), config.median_size)
-    right_filled = _median(fill_gaps_8_directions(right_checked), config.median_size)
+    right_filled = _median(fill_gaps_8_directions(right_checked), config.median_size) if fill_right else right_checked
     return DisparityResult(left=left_filled, right=right_filled, left_matched=left_ok, min_disparity=min_disparity,
                            num_disparities=num_disparities)
 
