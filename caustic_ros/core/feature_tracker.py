@@ -24,6 +24,7 @@ from caustic_ros.core.features import (
     prepare_image,
     support_radii,
     track_points_lk,
+    tracks_return,
 )
 from caustic_ros.errors import ConfigError
 
@@ -130,8 +131,12 @@ class FeatureTracker:
                         gap_s: float) -> Features:
         config = self.config
         points, ok = track_points_lk(previous.grey, current.grey, features.points, window_px=config.klt_window_px,
-                                     levels=config.klt_levels, fb_max_px=config.fb_max_px)
+                                     levels=config.klt_levels)
+        # About half the tracks land on a caustic that moved in: they are dropped before the
+        # (as costly) backward tracks of the forward-backward check, which then run on the rest.
         ok &= current.support_is_clean(points, support_radii(features.sizes, config))
+        ok = tracks_return(previous.grey, current.grey, features.points, points, ok, window_px=config.klt_window_px,
+                           levels=config.klt_levels, fb_max_px=config.fb_max_px)
         ok &= consistent_with_one_motion(features.points, points, ok, config.track_ransac_px)
         velocities = (points - features.points) / np.float32(gap_s)
         return Features(points=points[ok], ids=features.ids[ok],

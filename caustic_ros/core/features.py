@@ -71,6 +71,7 @@ numpy/cv2 only. Library code never changes OpenCV's global thread count.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import threading
 
@@ -94,6 +95,9 @@ _PIXEL_SLACK = 0.75
 #: that have not converged by then are rarely right, and OpenCV's 30 cost twice as much.
 LK_ITERATIONS = 10
 LK_EPSILON_PX = 0.03
+#: Supports up to this radius (pixels, slack included) are checked pixel by pixel around
+#: each point where no distance map was made; wider ones (SIFT's, AKAZE's) make the map.
+_MAX_DISC_CHECK_PX = 16.0
 #: Matches used by the RANSAC fit of :func:`match_inliers`; below this the count is 0.
 _MIN_FUNDAMENTAL_MATCHES = 8
 
@@ -261,16 +265,26 @@ class PreparedImage:
     Attributes:
         grey: ``(H, W) uint8`` luminance, locally normalised when the config says so.
         clean_distance: ``(H, W) float32`` distance in pixels from each pixel centre to
-            the nearest caustic pixel centre (0 on caustics), or None without a mask.
+            the nearest caustic pixel centre (0 on caustics), or None without a mask (or
+            where it was not computed: see ``clean``).
+        clean: ``(H, W) uint8`` 255 = caustic-free, or None without a mask. An image
+            prepared without distances checks supports on these pixels directly.
     """
 
     grey: np.ndarray
     clean_distance: np.ndarray | None
+    clean: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
         """``(H, W)``."""
         return (int(self.grey.shape[0]), int(self.grey.shape[1]))
+
+    def distances(self) -> np.ndarray | None:
+        """``clean_distance``, computed now from ``clean`` where it was left out; None without a mask."""
+        if self.clean_distance is None and self.clean is not None:
+            object.__setattr__(self, "clean_distance", cv2.distanceTransform(self.clean, cv2.DIST_L2, 5))
+        return self.clean_distance
 
     def support_is_clean(self, points: np.ndarray, radii: np.ndarray | float) -> np.ndarray:
         """``(N,) bool``: True where no caustic pixel lies within ``radii`` of ``points`` ``(N, 2)``
@@ -279,20 +293,31 @@ class PreparedImage:
         points = np.asarray(points, np.float32).reshape(-1, 2)
         inside = np.isfinite(points).all(axis=1)
         inside &= (points[:, 0] >= 0) & (points[:, 0] <= width - 1) & (points[:, 1] >= 0) & (points[:, 1] <= height - 1)
-        if self.clean_distance is None:
+        if self.clean_distance is None and self.clean is None:
             return inside
         columns = np.clip(np.rint(np.nan_to_num(points[:, 0])), 0, width - 1).astype(np.intp)
         rows = np.clip(np.rint(np.nan_to_num(points[:, 1])), 0, height - 1).astype(np.intp)
-        return inside & (self.clean_distance[rows, columns] > np.asarray(radii, np.float32) + _PIXEL_SLACK)
+        limits = np.broadcast_to(np.asarray(radii, np.float32) + np.float32(_PIXEL_SLACK), (len(points),))
+        if self.clean_distance is None and self.clean is not None \
+                and (len(points) == 0 or float(limits.max()) <= _MAX_DISC_CHECK_PX):
+            return inside & _no_caustic_within(self.clean, rows, columns, limits)
+        distance = self.distances()
+        assert distance is not None
+        return inside & (distance[rows, columns] > limits)
 
 
-def prepare_image(image: np.ndarray, mask: np.ndarray | None, config: FeatureConfig) -> PreparedImage:
+def prepare_image(image: np.ndarray, mask: np.ndarray | None, config: FeatureConfig, *,
+                  distances: bool = True) -> PreparedImage:
     """Check an image and its caustic mask once and turn them into what detection needs.
 
     Args:
         image: ``(H, W)`` mono or ``(H, W, 3)`` BGR, uint8 (uint16 is scaled).
         mask: ``(H, W)`` uint8 caustic mask, 255 = caustic (bool also accepted), or None.
         config: normalisation settings.
+        distances: compute the distance map now. An image that only checks the supports
+            of a few hundred points (a stereo pair's right image) does without: its
+            :meth:`PreparedImage.support_is_clean` looks at the pixels around each point
+            instead (a distance transform of 640x480 costs more than that).
 
     Raises:
         ImageEncodingError: empty image or unsupported dtype / channels.
@@ -304,9 +329,9 @@ def prepare_image(image: np.ndarray, mask: np.ndarray | None, config: FeatureCon
         grey = locally_normalised(grey, clean if config.normalise_clean_only else None,
                                   config.normalise_sigma * max(grey.shape))
     distance = None
-    if clean is not None:
+    if clean is not None and distances:
         distance = cv2.distanceTransform(clean, cv2.DIST_L2, 5)
-    return PreparedImage(grey=grey, clean_distance=distance)
+    return PreparedImage(grey=grey, clean_distance=distance, clean=clean)
 
 
 def support_radii(sizes: np.ndarray, config: FeatureConfig) -> np.ndarray:
@@ -372,9 +397,7 @@ def detect_prepared(prepared: PreparedImage, config: FeatureConfig, *,
         keep = _bucket(points, responses, prepared.shape, config, quota)
         return _features(points[keep], None, sizes[keep], responses[keep])
     detector = _detector(config)
-    allowed = None
-    if prepared.clean_distance is not None:
-        allowed = np.where(prepared.clean_distance > _PIXEL_SLACK, np.uint8(255), np.uint8(0))
+    allowed = _farther_than(prepared.distances(), _PIXEL_SLACK)
     keypoints = detector.detect(prepared.grey, allowed)
     if not keypoints:
         return _empty_for(config)
@@ -423,12 +446,12 @@ def track_points_lk(previous: np.ndarray, current: np.ndarray, points: np.ndarra
     """Pyramidal Lucas–Kanade tracks of ``points`` from ``previous`` to ``current``.
 
     Args:
-        previous, current: ``(H, W) uint8`` images (or pyramids from
-            ``cv2.buildOpticalFlowPyramid`` with the same window and levels).
+        previous, current: ``(H, W) uint8`` images.
         points: ``(N, 2) float32`` positions in ``previous``.
         window_px: window side; levels: pyramid levels above the full image.
         fb_max_px: if given, each track is also run back from ``current`` and dropped when
-            it does not return within this many pixels (forward–backward check).
+            it does not return within this many pixels (forward–backward check; see
+            :func:`tracks_return` to run it on fewer tracks).
         initial: ``(N, 2)`` first guesses in ``current`` (default: the same positions).
         iterations, epsilon_px: stopping rule of each level's iterations.
 
@@ -448,14 +471,47 @@ def track_points_lk(previous: np.ndarray, current: np.ndarray, points: np.ndarra
         flags = cv2.OPTFLOW_USE_INITIAL_FLOW
     tracked, status, _ = cv2.calcOpticalFlowPyrLK(previous, current, points, guess, winSize=window,
                                                   maxLevel=levels, flags=flags, criteria=criteria)
+    tracked = tracked.reshape(count, 2).astype(np.float32, copy=False)
     ok = status.reshape(-1) == 1
     if fb_max_px is not None:
-        back, back_status, _ = cv2.calcOpticalFlowPyrLK(current, previous, tracked, points.copy(), winSize=window,
-                                                        maxLevel=levels, flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
-                                                        criteria=criteria)
-        error = np.linalg.norm((back - points).reshape(count, 2), axis=1)
-        ok &= (back_status.reshape(-1) == 1) & (error <= fb_max_px)
-    return tracked.reshape(count, 2).astype(np.float32), ok
+        ok = tracks_return(previous, current, points.reshape(count, 2), tracked, ok, window_px=window_px,
+                           levels=levels, fb_max_px=fb_max_px, iterations=iterations, epsilon_px=epsilon_px)
+    return tracked, ok
+
+
+def tracks_return(previous: np.ndarray, current: np.ndarray, points: np.ndarray, tracked: np.ndarray,
+                  candidates: np.ndarray, *, window_px: int, levels: int, fb_max_px: float,
+                  iterations: int = LK_ITERATIONS, epsilon_px: float = LK_EPSILON_PX) -> np.ndarray:
+    """The forward–backward check of :func:`track_points_lk`, run on the candidate tracks only.
+
+    Each candidate is tracked back from ``tracked`` in ``current`` to ``previous`` (starting
+    at its origin) and kept when it returns within ``fb_max_px`` of ``points``. A caller
+    that drops tracks for cheaper reasons first (a caustic under the new position, a wrong
+    stereo row) checks only what is left: the result is the same, at a fraction of the cost.
+
+    Args:
+        previous, current: the images of the forward tracks.
+        points: ``(N, 2)`` positions in ``previous``; tracked: ``(N, 2)`` in ``current``.
+        candidates: ``(N,) bool`` tracks to check; the others come back False.
+        window_px, levels, iterations, epsilon_px: as the forward tracks.
+        fb_max_px: largest distance of a returning track from its origin.
+
+    Returns:
+        ``(N,) bool``: candidates that came back.
+    """
+    ok = np.asarray(candidates, bool).copy()
+    index = np.flatnonzero(ok)
+    if index.size == 0:
+        return ok
+    origin = np.ascontiguousarray(np.asarray(points, np.float32).reshape(-1, 2)[index]).reshape(-1, 1, 2)
+    start = np.ascontiguousarray(np.asarray(tracked, np.float32).reshape(-1, 2)[index]).reshape(-1, 1, 2)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, epsilon_px)
+    back, back_status, _ = cv2.calcOpticalFlowPyrLK(current, previous, start, origin.copy(),
+                                                    winSize=(window_px, window_px), maxLevel=levels,
+                                                    flags=cv2.OPTFLOW_USE_INITIAL_FLOW, criteria=criteria)
+    error = np.linalg.norm((back - origin).reshape(-1, 2), axis=1)
+    ok[index] = (back_status.reshape(-1) == 1) & (error <= fb_max_px)
+    return ok
 
 
 def match_descriptors(descriptors_a: np.ndarray, descriptors_b: np.ndarray, *, ratio: float = 1.0) -> np.ndarray:
@@ -581,11 +637,9 @@ def _detector(config: FeatureConfig) -> cv2.Feature2D:
 def _shi_tomasi(prepared: PreparedImage, config: FeatureConfig,
                 occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     radius = config.margin_scale * klt_support_px(config)
-    allowed = None
-    if prepared.clean_distance is not None:
-        allowed = np.where(prepared.clean_distance > radius + _PIXEL_SLACK, np.uint8(255), np.uint8(0))
+    allowed = _farther_than(prepared.distances(), radius + _PIXEL_SLACK)
     if len(occupied) and config.min_distance_px > 0:
-        allowed = np.full(prepared.shape, 255, np.uint8) if allowed is None else allowed
+        allowed = np.ones(prepared.shape, np.uint8) if allowed is None else allowed
         for u, v in np.rint(occupied).astype(int):
             cv2.circle(allowed, (int(u), int(v)), int(math.ceil(config.min_distance_px)), 0, -1)
     block = max(3, config.klt_window_px // 4 | 1)
@@ -597,6 +651,43 @@ def _shi_tomasi(prepared: PreparedImage, config: FeatureConfig,
     # goodFeaturesToTrack returns corners strongest first: the rank is the response.
     responses = np.linspace(1.0, 0.5, len(points), dtype=np.float32)
     return points, responses
+
+
+def _farther_than(distance: np.ndarray | None, limit: float) -> np.ndarray | None:
+    """``(H, W) uint8``, 1 where ``distance`` exceeds ``limit`` (detection masks only ask for
+    non-zero), or None without a distance map."""
+    if distance is None:
+        return None
+    return (distance > np.float32(limit)).view(np.uint8)
+
+
+@functools.lru_cache(maxsize=16)
+def _disc_offsets(limit: float, stride: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """The pixel centres within ``limit`` of a centre: their reach in pixels, their offsets
+    in a raster of row length ``stride``, and their squared distances."""
+    reach = int(math.floor(limit))
+    dy, dx = np.mgrid[-reach:reach + 1, -reach:reach + 1]
+    squared = (dy * dy + dx * dx).astype(np.float32).ravel()
+    inside = squared <= np.float32(limit) ** 2
+    return reach, (dy * stride + dx).ravel()[inside].astype(np.intp), squared[inside]
+
+
+def _no_caustic_within(clean: np.ndarray, rows: np.ndarray, columns: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """``(N,) bool``: no caustic pixel centre (``clean == 0``) within ``limits`` of each pixel
+    ``(rows, columns)``, as ``distanceTransform(clean) > limits`` says (outside the image is clean)."""
+    if len(rows) == 0:
+        return np.zeros(0, bool)
+    height, width = clean.shape
+    widest = float(limits.max())
+    reach = int(math.floor(widest))
+    # A clean border as wide as the reach, so that every disc lies inside the raster.
+    padded = cv2.copyMakeBorder(clean, reach, reach, reach, reach, cv2.BORDER_CONSTANT, value=255)
+    _, offsets, squared = _disc_offsets(widest, width + 2 * reach)
+    centres = (rows + reach) * (width + 2 * reach) + (columns + reach)
+    caustic = padded.ravel()[centres[:, None] + offsets[None, :]] == 0
+    if float(limits.min()) < widest:
+        caustic &= squared[None, :] <= (limits * limits)[:, None]
+    return ~caustic.any(axis=1)
 
 
 def _cells(points: np.ndarray, shape: tuple[int, int], config: FeatureConfig) -> np.ndarray:

@@ -67,15 +67,15 @@ def grey_image(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(array)
 
 
-def clean_pixels(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
-    """The caustic mask checked against the image and turned into clean pixels.
+def check_mask(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+    """The caustic mask checked against the image, as it is.
 
     Args:
         mask: ``(H, W)`` uint8 or bool caustic mask (non-zero = caustic), or None.
         shape: ``(H, W)`` of the image it belongs to.
 
     Returns:
-        ``(H, W) uint8``, 255 where the pixel is caustic-free, or None when ``mask`` is None.
+        ``mask`` as an array, or None when it is None.
 
     Raises:
         ConfigError: the mask is not 2-D, has another size than the image, or is
@@ -90,21 +90,47 @@ def clean_pixels(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray 
     if array.dtype not in (np.uint8, np.bool_):
         msg = f"caustic mask must be uint8 (255 = caustic) or bool, got {array.dtype}"
         raise ConfigError(msg)
-    return np.where(array == 0, np.uint8(255), np.uint8(0))
+    return array
 
 
-def local_mean(grey: np.ndarray, clean: np.ndarray | None, sigma_px: float) -> np.ndarray:
+def clean_pixels(mask: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+    """The caustic mask checked against the image and turned into clean pixels.
+
+    Args:
+        mask: ``(H, W)`` uint8 or bool caustic mask (non-zero = caustic), or None.
+        shape: ``(H, W)`` of the image it belongs to.
+
+    Returns:
+        ``(H, W) uint8``, 255 where the pixel is caustic-free, or None when ``mask`` is None.
+
+    Raises:
+        ConfigError: the mask is not 2-D, has another size than the image, or is
+            neither uint8 nor bool.
+    """
+    array = check_mask(mask, shape)
+    if array is None:
+        return None
+    if array.dtype == np.bool_:
+        array = array.view(np.uint8)
+    # 255 where the mask is 0, else 0: one pass, a tenth of numpy's where.
+    return cv2.threshold(np.ascontiguousarray(array), 0, 255, cv2.THRESH_BINARY_INV)[1]
+
+
+def local_mean(grey: np.ndarray, clean: np.ndarray | None, sigma_px: float, *,
+               values: np.ndarray | None = None) -> np.ndarray:
     """Gaussian-weighted mean of clean pixels around every pixel (normalised convolution).
 
     Args:
         grey: ``(H, W) uint8`` luminance.
         clean: ``(H, W) uint8``, 255 = pixel may contribute, or None (all do).
         sigma_px: Gaussian sigma in pixels, > 0.
+        values: ``grey`` as float32 where the caller has it already.
 
     Returns:
         ``(H, W) float32`` local mean; the plain mean when no pixel is clean.
     """
-    values = grey.astype(np.float32)
+    if values is None:
+        values = grey.astype(np.float32)
     if clean is None:
         return _blur(values, sigma_px)
     if not clean.any():
@@ -137,10 +163,13 @@ def locally_normalised(grey: np.ndarray, clean: np.ndarray | None, sigma_px: flo
     if not sigma_px > 0:
         msg = f"local normalisation sigma must be > 0 px, got {sigma_px}"
         raise ConfigError(msg)
-    mean = local_mean(grey, clean, sigma_px)
+    values = grey.astype(np.float32)
+    mean = local_mean(grey, clean, sigma_px, values=values)
     # The floor keeps black borders and deep shadow from turning sensor noise into texture.
-    ratio = cv2.divide(grey.astype(np.float32), np.maximum(mean, 8.0), scale=NORMALISED_MEAN_LEVEL)
-    return cv2.convertScaleAbs(ratio)  # saturating, rounding conversion to uint8
+    # Dividing straight into uint8 rounds and saturates as convertScaleAbs would (the ratio
+    # is never negative), without a float32 quotient in between.
+    np.maximum(mean, np.float32(8.0), out=mean)
+    return cv2.divide(values, mean, scale=NORMALISED_MEAN_LEVEL, dtype=cv2.CV_8U)
 
 
 def _blur(plane: np.ndarray, sigma_px: float) -> np.ndarray:

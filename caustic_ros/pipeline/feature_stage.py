@@ -21,7 +21,8 @@ import numpy as np
 from caustic_ros.core.camera_model import CameraModel, StereoCalibration
 from caustic_ros.core.feature_tracker import FeatureTracker
 from caustic_ros.core.features import FeatureConfig, Features
-from caustic_ros.core.stereo_features import stereo_correspondences
+from caustic_ros.core.photometric import grey_image
+from caustic_ros.core.stereo_features import StereoFeatures, stereo_correspondences
 from caustic_ros.errors import GeometryError
 from caustic_ros.pipeline.stage import FEATURE_CLOUD, FeatureCloud, Output, StageResult, StereoFrame
 
@@ -91,12 +92,14 @@ class FeatureStage:
             msg = (f"left and right images differ in size: {pair.left.image.shape[1]}x{pair.left.image.shape[0]} "
                    f"and {pair.right.image.shape[1]}x{pair.right.image.shape[0]}")
             raise GeometryError(msg)
-        left = self.tracker.track(pair.left.image, left_mask, pair.left.stamp_s)
-        stereo = stereo_correspondences(pair.left.image, pair.right.image, left, calibration, left_mask=left_mask,
+        # The left luminance once, for the tracker and the stereo matching both.
+        left_grey = grey_image(pair.left.image)
+        left = self.tracker.track(left_grey, left_mask, pair.left.stamp_s)
+        stereo = stereo_correspondences(left_grey, pair.right.image, left, calibration, left_mask=left_mask,
                                         right_mask=right_mask, config=self.config)
         left_uv = left.points.astype(np.float64)
         right_uv = stereo.right_points.astype(np.float64)
-        cloud = self._cloud(pair.left.stamp_s, left, left_uv, right_uv, calibration)
+        cloud = self._cloud(pair.left.stamp_s, left, left_uv, right_uv, calibration, stereo)
         self._count(left, stereo.matched)
         value = StereoFeatureSet(left=left, ids=left.ids, left_uv=left_uv, right_uv=right_uv, cloud=cloud)
         output = Output(self.namespace, "features", FEATURE_CLOUD, cloud, pair.stamp_ns, pair.left.frame_id)
@@ -122,14 +125,19 @@ class FeatureStage:
         return self._calibration
 
     def _cloud(self, stamp_s: float, left: Features, left_uv: np.ndarray, right_uv: np.ndarray,
-               calibration: StereoCalibration) -> FeatureCloud:
+               calibration: StereoCalibration, stereo: StereoFeatures | None = None) -> FeatureCloud:
         matched = np.isfinite(right_uv[:, 0])
         left_norm = calibration.left.undistort_points(left_uv)
         right_norm = calibration.right.undistort_points(right_uv[matched])
         points = np.zeros((len(left), 3))
         if matched.any():
-            triangulated = calibration.triangulate(calibration.left.rectify_points(left_uv[matched]),
-                                                   calibration.right.rectify_points(right_uv[matched]))
+            if stereo is not None and stereo.left_rectified is not None and stereo.right_rectified is not None:
+                # The matching rectified these points already to measure their disparities.
+                left_rect, right_rect = stereo.left_rectified[matched], stereo.right_rectified[matched]
+            else:
+                left_rect = calibration.left.rectify_points(left_uv[matched])
+                right_rect = calibration.right.rectify_points(right_uv[matched])
+            triangulated = calibration.triangulate(left_rect, right_rect)
             points[matched] = np.nan_to_num(triangulated, nan=0.0)
         velocities = self._normalised_velocities(stamp_s, left.ids, left_norm)
         ids = np.concatenate([left.ids, left.ids[matched]])
@@ -144,12 +152,13 @@ class FeatureStage:
         ``pts_velocity``), zero for new features."""
         velocities = np.zeros_like(normalised)
         previous = self._previous
-        if previous is not None and stamp_s > previous[0]:
-            before = dict(zip(previous[1].tolist(), previous[2]))
+        if previous is not None and stamp_s > previous[0] and len(ids) and len(previous[1]):
+            order = np.argsort(previous[1], kind="stable")
+            known = previous[1][order]
+            slot = np.minimum(np.searchsorted(known, ids), len(known) - 1)
+            seen = known[slot] == ids
             dt = stamp_s - previous[0]
-            for row, feature_id in enumerate(ids.tolist()):
-                if feature_id in before:
-                    velocities[row] = (normalised[row] - before[feature_id]) / dt
+            velocities[seen] = (normalised[seen] - previous[2][order[slot[seen]]]) / dt
         self._previous = (stamp_s, ids.copy(), normalised.copy())
         return velocities
 

@@ -13,10 +13,13 @@ from caustic_ros.core.feature_tracker import FeatureTracker
 from caustic_ros.core.features import (
     FeatureConfig,
     detect_features,
+    detect_prepared,
     match_descriptors,
     match_inliers,
+    prepare_image,
     support_radii,
     track_points_lk,
+    tracks_return,
 )
 from caustic_ros.core.stereo_features import stereo_correspondences
 from caustic_ros.errors import ConfigError, GeometryError, ImageEncodingError
@@ -156,6 +159,53 @@ def test_forward_backward_check_rejects_a_bad_track() -> None:
     assert kept.tolist() == [True, False, True]
     assert kept_plain[1]  # the forward pass alone accepts it
     np.testing.assert_allclose(tracked[kept], points[kept] - [2, 0], atol=0.1)
+
+
+def test_the_backward_check_on_candidates_only_agrees_with_the_full_one() -> None:
+    texture = _texture()
+    previous = _view(texture, 100, 100)
+    current = _view(texture, 102, 100)
+    current[100:140, 140:180] = _view(_texture(seed=9), 0, 0)[100:140, 140:180]
+    points = np.float32([[60, 60], [160, 120], [250, 180], [30, 200], [200, 40]])
+    tracked, forward = track_points_lk(previous, current, points, window_px=15, levels=2)
+    _, full = track_points_lk(previous, current, points, window_px=15, levels=2, fb_max_px=0.5)
+    candidates = forward.copy()
+    candidates[3] = False  # dropped for another reason before the check
+    kept = tracks_return(previous, current, points, tracked, candidates, window_px=15, levels=2, fb_max_px=0.5)
+    assert kept.tolist() == (full & candidates).tolist()
+    assert not tracks_return(previous, current, points, tracked, np.zeros(5, bool), window_px=15, levels=2,
+                             fb_max_px=0.5).any()
+
+
+def test_supports_checked_without_a_distance_map_agree_with_the_exact_distance() -> None:
+    rng = np.random.default_rng(5)
+    blobs = cv2.GaussianBlur(rng.random((HEIGHT, WIDTH)).astype(np.float32), (0, 0), 4)
+    mask = np.where(blobs > np.quantile(blobs, 0.85), np.uint8(255), np.uint8(0))
+    image = _view(_texture(), 0, 0)
+    config = FeatureConfig()
+    with_map = prepare_image(image, mask, config)
+    without = prepare_image(image, mask, config, distances=False)
+    assert without.clean_distance is None and without.clean is not None
+    points = rng.uniform([-5, -5], [WIDTH + 5, HEIGHT + 5], (2000, 2)).astype(np.float32)
+    points[:4] = [[0, 0], [WIDTH - 1, HEIGHT - 1], [np.nan, 3], [2.5, 7.5]]
+    radii = rng.uniform(0.0, 14.0, len(points)).astype(np.float32)
+    # The map is the 5x5 mask's approximation of the Euclidean distance the pixels give exactly.
+    exact = cv2.distanceTransform(with_map.clean, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    inside = np.isfinite(points).all(axis=1) & (points[:, 0] >= 0) & (points[:, 0] <= WIDTH - 1) \
+        & (points[:, 1] >= 0) & (points[:, 1] <= HEIGHT - 1)
+    rows = np.clip(np.rint(np.nan_to_num(points[:, 1])), 0, HEIGHT - 1).astype(int)
+    columns = np.clip(np.rint(np.nan_to_num(points[:, 0])), 0, WIDTH - 1).astype(int)
+    expected = inside & (exact[rows, columns] > radii + 0.75)
+    np.testing.assert_array_equal(without.support_is_clean(points, radii), expected)
+    assert (with_map.support_is_clean(points, radii) != expected).mean() < 0.01
+    # One radius for all (corners), and wider supports than the pixel check takes.
+    np.testing.assert_array_equal(without.support_is_clean(points, 9.9),
+                                  inside & (exact[rows, columns] > 9.9 + 0.75))
+    wide = prepare_image(image, mask, config, distances=False)
+    np.testing.assert_array_equal(wide.support_is_clean(points, 30.0), with_map.support_is_clean(points, 30.0))
+    # Detection on an image prepared without the map makes it.
+    np.testing.assert_array_equal(detect_features(image, mask, config).points,
+                                  detect_prepared(without, config).points)
 
 
 @lru_cache(maxsize=1)
