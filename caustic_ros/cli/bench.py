@@ -13,10 +13,13 @@ Measures on this machine, single process:
 - replay throughput in stereo frames/s through the mask stage on a synthetic dive bag;
 - the feature and odometry stages at 640x480 beside a busy mask stage, and the replay with
   masks, features and odometry (``--no-stages`` skips them);
+- the keyframe corrector: one keyframe corrected from one source at each size
+  (``--no-correction`` skips it);
 - the live node over DDS, one run per driver QoS pairing (``nodes/stream_bench.py``).
 
-The measurements live in :mod:`caustic_ros.evaluation.benchmarks` and
-:mod:`caustic_ros.evaluation.stage_benchmarks`; this module parses, prints and writes.
+The measurements live in :mod:`caustic_ros.evaluation.benchmarks`,
+:mod:`caustic_ros.evaluation.stage_benchmarks` and
+:mod:`caustic_ros.evaluation.correction_evaluation`; this module parses, prints and writes.
 """
 
 from __future__ import annotations
@@ -46,6 +49,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-stages", action="store_true",
                         help="skip the stereo stages: features and odometry beside a busy mask stage at 640x480, "
                              "and the replay with masks, features and odometry")
+    parser.add_argument("--no-correction", action="store_true",
+                        help="skip the keyframe corrector (one keyframe corrected from one source at each size)")
+    parser.add_argument("--correction-runs", type=int, default=3,
+                        help="timed keyframe corrections per size (median reported)")
     parser.add_argument("--no-live", action="store_true",
                         help="skip the live node runs (frame loss per QoS pairing, latency and memory over DDS)")
     parser.add_argument("--live-seconds", type=float, default=8.0, help="seconds each live pairing streams")
@@ -79,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
         _print_lines(replay.lines())
     if not args.no_stages:
         results["stereo_stages"] = _stereo_stages(args)
+    if not args.no_correction:
+        results["correction"] = _correction(args)
     if not args.no_live:
         results["live_node"] = _live_pairings(args, args.sizes)
     if args.json:
@@ -100,6 +109,15 @@ def _stereo_stages(args: argparse.Namespace) -> dict[str, object]:
     replay = stage_replay_throughput(args.model)
     _print_lines(replay.lines())
     return {"timing": timing.report(), "replay": replay.report()}
+
+
+def _correction(args: argparse.Namespace) -> dict[str, object]:
+    """One keyframe corrected from one source, at each size."""
+    from caustic_ros.evaluation.correction_evaluation import time_correction
+
+    timing = time_correction([tuple(size) for size in args.sizes], repeats=args.correction_runs)
+    _print_lines(timing.lines())
+    return timing.report()
 
 
 def _live_pairings(args: argparse.Namespace, sizes: list[tuple[int, int]]) -> list[dict]:

@@ -1,17 +1,20 @@
 """``caustic-ros eval``: segmentation quality on held-out synthetic scenes (paper Table 1 metrics);
-``--features`` and ``--odometry``: the stereo stages on held-out synthetic stereo sequences.
+``--features`` and ``--odometry``: the stereo stages on held-out synthetic stereo sequences;
+``--correction``: the keyframe corrector on held-out synthetic stereo sequences.
 
 Scenes are rendered from seeds of their own (``--seed``) in families the model was not
 trained on (read from the model's metadata, ``caustic_ros.train_families``), so the
 numbers measure generalisation to unseen seabeds, not memory of the training set. The
 evaluation itself lives in :mod:`caustic_ros.evaluation.mask_evaluation` (masks) and
-:mod:`caustic_ros.evaluation.stereo_evaluation` (features, odometry); this module parses,
-prints and writes.
+:mod:`caustic_ros.evaluation.stereo_evaluation` (features, odometry) and
+:mod:`caustic_ros.evaluation.correction_evaluation` (correction); this module parses, prints
+and writes.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections.abc import Iterable
 from pathlib import Path
@@ -31,7 +34,7 @@ if TYPE_CHECKING:
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "eval", help="caustic F1, non-caustic F1, accuracy on held-out synthetic scenes; --features, --odometry: "
-                     "the stereo stages on held-out synthetic stereo sequences")
+                     "the stereo stages on held-out synthetic stereo sequences; --correction: the keyframe corrector")
     parser.add_argument("--model", default="", help="ONNX model (default: the shipped one)")
     parser.add_argument("--families", default="", help="comma-separated scene families "
                         "(default: those the model was not trained on)")
@@ -57,12 +60,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--odometry", action="store_true",
                         help="the stereo odometry instead of the masks: ATE and RPE on moving sequences for the "
                              "caustic-free references, the caustic frames unmasked and with the model's masks")
+    parser.add_argument("--correction", action="store_true",
+                        help="the keyframe corrector instead of the masks: residual caustic light, fidelity and "
+                             "untouched pixels of a left keyframe corrected from earlier left and right keyframes, "
+                             "with the model's and the true masks, ablations, a Structure-from-Motion row and the "
+                             "corrector's time (--examples: input | mask | corrected | reference sheets)")
+    parser.add_argument("--no-sfm", action="store_true", help="with --correction: skip the Structure-from-Motion row")
+    parser.add_argument("--no-timing", action="store_true", help="with --correction: skip the corrector's timing")
     parser.add_argument("--seconds", type=float, default=None,
                         help=f"with --features/--odometry: length of each moving sequence "
                              f"(default {DEFAULT_SECONDS:g}; the odometry targets assume >= {DEFAULT_SECONDS:g})")
     parser.add_argument("--sequences", type=int, default=None,
                         help=f"sequences per family (default: {VIDEO_SEQUENCES} with --video, "
-                             f"{DEFAULT_SEQUENCES} with --features/--odometry)")
+                             f"{DEFAULT_SEQUENCES} with --features/--odometry, 1 with --correction)")
     parser.add_argument("--sequence-frames", type=int, default=30,
                         help="with --video: frames per sequence; the first second (history filling) is not scored")
     parser.add_argument("--cross-family", action="store_true",
@@ -171,6 +181,31 @@ def run_stereo(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_correction(args: argparse.Namespace) -> int:
+    from caustic_ros.evaluation.correction_evaluation import (
+        CorrectionEvaluation,
+        CorrectionEvaluationConfig,
+        write_sheets,
+    )
+
+    config = CorrectionEvaluationConfig(
+        families=_families(args), sequences=1 if args.sequences is None else args.sequences, size=args.size,
+        seed=args.seed, reconstruction=not args.no_sfm, examples=bool(args.examples), model_path=args.model,
+        threads=args.threads, threshold=args.threshold, long_side=args.long_side)
+    if args.no_timing:
+        config = dataclasses.replace(config, timing_sizes=())
+    evaluation = CorrectionEvaluation(config)
+    _print_lines(evaluation.lines())
+    result = evaluation.run(announce=lambda line: print(line, flush=True))
+    _print_lines(result.lines())
+    if args.examples:
+        for path in write_sheets(result.examples, args.examples):
+            print(f"examples: {path}")
+    if args.json:
+        args.json.write_text(json.dumps(result.report(), indent=2))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from caustic_ros.errors import ConfigError
     from caustic_ros.evaluation.mask_evaluation import FrameEvaluation, FrameEvaluationConfig
@@ -180,6 +215,12 @@ def run(args: argparse.Namespace) -> int:
     if stereo and (args.video or args.cross_family):
         msg = "--features/--odometry evaluate the stereo stages; run --video or --cross-family on their own"
         raise ConfigError(msg)
+    if args.correction and (stereo or args.video or args.cross_family):
+        msg = ("--correction evaluates the keyframe corrector; run --features/--odometry, --video or --cross-family "
+               "on their own")
+        raise ConfigError(msg)
+    if args.correction:
+        return run_correction(args)
     if stereo:
         return run_stereo(args)
     if args.cross_family:
