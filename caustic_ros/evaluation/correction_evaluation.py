@@ -332,6 +332,7 @@ class CorrectionTiming:
     size: tuple[int, int]
     seconds: tuple[float, ...]
     replaced: int
+    geometry: str = ""
 
     @property
     def median_s(self) -> float:
@@ -357,12 +358,13 @@ class CorrectionTimingResult:
     repeats: int
 
     def lines(self) -> tuple[str, ...]:
-        header = ("size", "median s", "target s", "runs s", "replaced px", "met")
+        header = ("size", "median s", "target s", "runs s", "geometry", "replaced px", "met")
         rows = [header]
         for row in self.rows:
             width, height = row.size
-            rows.append((f"{width}x{height}", f"{row.median_s:.3f}", f"<= {row.target_s:g}",
-                         " ".join(f"{value:.3f}" for value in row.seconds), str(row.replaced),
+            rows.append((f"{width}x{height}", f"{row.median_s:.3f}", f"<= {row.target_s:.3g}",
+                         " ".join(f"{value:.3f}" for value in row.seconds), row.geometry or "refused",
+                         str(row.replaced),
                          "yes" if row.meets_target else "NO"))
         return (f"keyframe corrector time: one target, one source (left frame 0.5 s before), true masks, cameras "
                 f"and poses, default settings, {self.family}; median of {self.repeats} after a warm-up",
@@ -371,7 +373,8 @@ class CorrectionTimingResult:
     def report(self) -> dict[str, Any]:
         return {"family": self.family, "repeats": self.repeats,
                 "rows": [{"size": list(row.size), "median_s": row.median_s, "target_s": row.target_s,
-                          "seconds": list(row.seconds), "replaced_px": row.replaced, "met": row.meets_target}
+                          "seconds": list(row.seconds), "geometry": row.geometry, "replaced_px": row.replaced,
+                          "met": row.meets_target}
                          for row in self.rows]}
 
 
@@ -830,7 +833,8 @@ def time_correction(sizes: Sequence[tuple[int, int]] = DEFAULT_TIMING_SIZES, *, 
         target, source = (_truth_keyframe(frame, camera, name) for frame, name in zip(frames, ("target", "source")))
         result, _ = _corrected(target, [source], config)
         seconds = tuple(_corrected(target, [source], config)[1] for _ in range(repeats))
-        rows.append(CorrectionTiming(size=(int(size[0]), int(size[1])), seconds=seconds, replaced=result.replaced))
+        rows.append(CorrectionTiming(size=(int(size[0]), int(size[1])), seconds=seconds, replaced=result.replaced,
+                                     geometry=result.sources[0].geometry if result.sources else ""))
     return CorrectionTimingResult(rows=tuple(rows), family=family, repeats=repeats)
 
 
