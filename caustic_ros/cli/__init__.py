@@ -27,9 +27,10 @@ COMMAND_MODULES = ("replay", "mask", "correct", "run", "synth", "train", "eval",
 ROS_ARGS_COMMANDS = frozenset({"run"})
 ROS_ARGS = "--ros-args"
 
-DESCRIPTION = ("Caustic masks for shallow-water imagery: segment sunlight caustics in camera frames live on "
-               "ROS 2 (run), in recorded rosbag2/MCAP/ROS 1 bags (replay) and in image files (mask), and the "
-               "tools behind the model (synth, train, eval, bench, demo).")
+DESCRIPTION = ("Caustic-aware perception for shallow-water imagery on ROS 2: sunlight caustics segmented in "
+               "camera frames, caustic-free features and a stereo visual odometry on them, live (run) and in "
+               "recorded rosbag2/MCAP/ROS 1 bags (replay); masks (mask) and keyframe-pair correction (correct) "
+               "of image files; and the tools behind the model (synth, train, eval, bench, demo).")
 
 
 def build_parser() -> argparse.ArgumentParser:

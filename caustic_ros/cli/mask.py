@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from caustic_ros.errors import CausticError, ConfigError, ImageEncodingError
+from caustic_ros.io.image_files import read_image, write_png
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -37,55 +38,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "(default: the mask stage's default, 640)")
     parser.add_argument("--probability", action="store_true", help="also write <stem>_probability.png")
     parser.set_defaults(func=run)
-
-
-def read_image(path: Path) -> np.ndarray:
-    """The image in ``path`` as OpenCV's ``IMREAD_UNCHANGED`` gives it (bit depth and channels kept).
-
-    The bytes are read here and decoded from memory so that a missing or undecodable
-    file is one error of ours, not OpenCV's own warning on stderr as well.
-
-    Raises:
-        ImageEncodingError: the file cannot be read or is not an image OpenCV can decode.
-    """
-    import cv2
-
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        reason = {FileNotFoundError: "no such file", IsADirectoryError: "a directory, not a file",
-                  PermissionError: "permission denied"}.get(type(exc), exc.strerror or str(exc))
-        msg = f"cannot read image {path}: {reason}"
-        raise ImageEncodingError(msg) from None
-    image = None
-    if data:  # cv2.imdecode raises on an empty buffer instead of returning None
-        try:
-            image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-        except cv2.error:
-            image = None
-    if image is None:
-        msg = f"cannot read image {path}: not an image OpenCV can decode"
-        raise ImageEncodingError(msg)
-    return image
-
-
-def write_png(path: Path, image: np.ndarray) -> None:
-    """Encode ``image`` as PNG and write it (encoded here, so a failure is our one line, not OpenCV's warning).
-
-    Raises:
-        ImageEncodingError: the image cannot be encoded or the file cannot be written.
-    """
-    import cv2
-
-    ok, encoded = cv2.imencode(".png", image)
-    if not ok:
-        msg = f"cannot encode {path} as PNG"
-        raise ImageEncodingError(msg)
-    try:
-        path.write_bytes(encoded.tobytes())
-    except OSError as exc:
-        msg = f"cannot write {path}: {exc.strerror or exc}"
-        raise ImageEncodingError(msg) from None
 
 
 def run(args: argparse.Namespace) -> int:

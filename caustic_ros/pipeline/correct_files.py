@@ -19,11 +19,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from caustic_ros.cli.mask import read_image, write_png
 from caustic_ros.core.camera_model import CameraModel
 from caustic_ros.core.correction import CorrectionConfig, CorrectionResult, Keyframe, correct_pair
 from caustic_ros.errors import ConfigError, ImageEncodingError
 from caustic_ros.io.camera_model import load_camera_yaml
+from caustic_ros.io.image_files import read_image, write_png
 from caustic_ros.pipeline.mask_processor import MaskConfig
 
 #: What each written file is called: ``<stem><suffix>``.

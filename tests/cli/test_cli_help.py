@@ -14,10 +14,10 @@ def subcommand_parsers() -> dict:
 
 def test_the_top_level_description_promises_only_what_exists():
     description = build_parser().description.lower()
-    for missing in ("odometry", "feature", "correct"):
+    for missing in ("light field", "gain", "flatten"):
         assert missing not in description
     commands = subcommand_parsers()
-    for named in ("(run)", "(replay)", "(mask)", "(synth,"):
+    for named in ("(run)", "(replay)", "(mask)", "(correct)", "(synth,"):
         assert named in description and named.strip("(),") in commands
 
 

@@ -1,0 +1,63 @@
+"""Image files read and written with errors of the package's own, for the file commands.
+
+Bytes are read and encoded here and decoded or written from memory, so that a missing,
+undecodable or unwritable file is one :class:`~caustic_ros.errors.ImageEncodingError`
+line rather than OpenCV's own warning on stderr as well.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from caustic_ros.errors import ImageEncodingError
+
+
+def read_image(path: Path) -> np.ndarray:
+    """The image in ``path`` as OpenCV's ``IMREAD_UNCHANGED`` gives it (bit depth and channels kept).
+
+    The bytes are read here and decoded from memory so that a missing or undecodable
+    file is one error of ours, not OpenCV's own warning on stderr as well.
+
+    Raises:
+        ImageEncodingError: the file cannot be read or is not an image OpenCV can decode.
+    """
+    import cv2
+
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        reason = {FileNotFoundError: "no such file", IsADirectoryError: "a directory, not a file",
+                  PermissionError: "permission denied"}.get(type(exc), exc.strerror or str(exc))
+        msg = f"cannot read image {path}: {reason}"
+        raise ImageEncodingError(msg) from None
+    image = None
+    if data:  # cv2.imdecode raises on an empty buffer instead of returning None
+        try:
+            image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        except cv2.error:
+            image = None
+    if image is None:
+        msg = f"cannot read image {path}: not an image OpenCV can decode"
+        raise ImageEncodingError(msg)
+    return image
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    """Encode ``image`` as PNG and write it (encoded here, so a failure is our one line, not OpenCV's warning).
+
+    Raises:
+        ImageEncodingError: the image cannot be encoded or the file cannot be written.
+    """
+    import cv2
+
+    ok, encoded = cv2.imencode(".png", image)
+    if not ok:
+        msg = f"cannot encode {path} as PNG"
+        raise ImageEncodingError(msg)
+    try:
+        path.write_bytes(encoded.tobytes())
+    except OSError as exc:
+        msg = f"cannot write {path}: {exc.strerror or exc}"
+        raise ImageEncodingError(msg) from None
