@@ -286,6 +286,10 @@ def global_shift(target_grey: np.ndarray, source_grey: np.ndarray, *, scale: int
     small_source = cv2.resize(source_grey, size, interpolation=cv2.INTER_AREA).astype(np.float32)
     window = cv2.createHanningWindow(size, cv2.CV_32F)
     (dx, dy), _ = cv2.phaseCorrelate(small_target, small_source, window)
+    # A flat or periodic correlation surface can put the peak anywhere, even off the image:
+    # a shift of more than half the image is no shift an overlapping pair can have.
+    if not (np.isfinite(dx) and np.isfinite(dy) and abs(dx) < size[0] / 2 and abs(dy) < size[1] / 2):
+        return np.zeros(2, np.float32)
     return np.array([dx * width / size[0], dy * height / size[1]], np.float32)
 
 
