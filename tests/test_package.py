@@ -47,6 +47,9 @@ RUN_TIME_KEYS: dict[str, str | None] = {
 #: The training extra (setup.py extras_require["train"]): caustic-ros train and bench's
 #: comparisons only, installed with pip, never by rosdep.
 TRAIN_EXTRA = {"torch", "torchvision", "onnx"}
+#: The evaluation extra (setup.py extras_require["eval"], requirements/eval.txt): eval and
+#: bench only, installed with pip.
+EVAL_EXTRA = {"matplotlib", "pycolmap"}
 
 
 def _third_party_imports() -> dict[str, set[str]]:
@@ -69,7 +72,7 @@ def _third_party_imports() -> dict[str, set[str]]:
 
 def test_every_run_time_import_has_its_rosdep_key_and_nothing_else_is_declared() -> None:
     imports = _third_party_imports()
-    unknown = {m: sorted(files) for m, files in imports.items() if m not in RUN_TIME_KEYS and m not in TRAIN_EXTRA}
+    unknown = {m: sorted(files) for m, files in imports.items() if m not in RUN_TIME_KEYS and m not in TRAIN_EXTRA | EVAL_EXTRA}
     assert not unknown, f"new imports: give them a rosdep key in package.xml and in RUN_TIME_KEYS: {unknown}"
     wanted = {RUN_TIME_KEYS[m] for m in imports if RUN_TIME_KEYS.get(m)}
     declared = {e.text for e in PACKAGE_XML if e.tag in ("exec_depend", "depend")}
