@@ -260,8 +260,13 @@ def _matches(target: Keyframe, source: Keyframe, prepared_target: PreparedImage,
     prepared_source = prepare_image(source.image, source.mask, features)
     if config.matching == "optical_flow":
         # Keyframes lie further apart than consecutive frames: start every track at the
-        # image's overall shift, or Lucas-Kanade settles on a caustic edge near its start.
-        shift = global_shift(prepared_target.grey, prepared_source.grey)
+        # pair's overall shift, or Lucas-Kanade settles on a caustic edge near its start.
+        # Neither estimate of that shift is reliable alone on a moving caustic network:
+        # the one under which most tracks come back is kept.
+        shift = _best_shift(prepared_target, prepared_source, target_features.points,
+                            shift_candidates(grey_image(target.image), grey_image(source.image), target.caustic,
+                                             source.caustic, prepared_target.grey, prepared_source.grey),
+                            features)
         points, ok = track_points_lk(prepared_target.grey, prepared_source.grey, target_features.points,
                                      window_px=features.klt_window_px, levels=features.klt_levels,
                                      fb_max_px=features.fb_max_px, initial=target_features.points + shift)
@@ -274,23 +279,64 @@ def _matches(target: Keyframe, source: Keyframe, prepared_target: PreparedImage,
     return target_features.points[pairs[:, 0]], source_features.points[pairs[:, 1]]
 
 
-def global_shift(target_grey: np.ndarray, source_grey: np.ndarray, *, scale: int = 4) -> np.ndarray:
-    """``(2,) float32``: the translation that best maps the target onto the source (phase correlation).
+#: Features tried under each candidate shift before the full set is tracked under the best.
+_SHIFT_PROBES = 300
+#: Candidate shifts closer than this (pixels) are one.
+_SAME_SHIFT_PX = 8.0
 
-    Computed on images shrunk ``scale`` times, where caustic lines are thin and the
-    seabed's layout dominates.
+
+def shift_candidates(target_grey: np.ndarray, source_grey: np.ndarray, target_caustic: np.ndarray,
+                     source_caustic: np.ndarray, target_normalised: np.ndarray, source_normalised: np.ndarray, *,
+                     scale: int = 4) -> list[np.ndarray]:
+    """``(2,) float32`` translations that may map the target onto the source, best guesses first.
+
+    On images shrunk ``scale`` times: the template match of the target's central half in the
+    source with caustic pixels set to the clean median (the caustics move, the seabed does
+    not), phase correlation of the locally normalised images, and no shift.
     """
     height, width = target_grey.shape
-    size = (max(8, width // scale), max(8, height // scale))
-    small_target = cv2.resize(target_grey, size, interpolation=cv2.INTER_AREA).astype(np.float32)
-    small_source = cv2.resize(source_grey, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+    size = (max(16, width // scale), max(16, height // scale))
+    factor = np.array([width / size[0], height / size[1]], np.float32)
+    candidates = []
+
+    def neutral(grey: np.ndarray, caustic: np.ndarray) -> np.ndarray:
+        filled = grey.copy()
+        if (~caustic).any():
+            filled[caustic] = np.uint8(np.median(grey[~caustic]))
+        return cv2.resize(filled, size, interpolation=cv2.INTER_AREA)
+
+    small_target, small_source = neutral(target_grey, target_caustic), neutral(source_grey, source_caustic)
+    top, left = size[1] // 4, size[0] // 4
+    template = small_target[top:top + size[1] // 2, left:left + size[0] // 2]
+    score = cv2.matchTemplate(small_source, template, cv2.TM_CCOEFF_NORMED)
+    _, _, _, (x, y) = cv2.minMaxLoc(score)
+    candidates.append(np.array([x - left, y - top], np.float32) * factor)
     window = cv2.createHanningWindow(size, cv2.CV_32F)
-    (dx, dy), _ = cv2.phaseCorrelate(small_target, small_source, window)
-    # A flat or periodic correlation surface can put the peak anywhere, even off the image:
-    # a shift of more than half the image is no shift an overlapping pair can have.
-    if not (np.isfinite(dx) and np.isfinite(dy) and abs(dx) < size[0] / 2 and abs(dy) < size[1] / 2):
-        return np.zeros(2, np.float32)
-    return np.array([dx * width / size[0], dy * height / size[1]], np.float32)
+    (dx, dy), _ = cv2.phaseCorrelate(cv2.resize(target_normalised, size, interpolation=cv2.INTER_AREA).astype(np.float32),
+                                     cv2.resize(source_normalised, size, interpolation=cv2.INTER_AREA).astype(np.float32),
+                                     window)
+    # A flat or periodic correlation surface can put the peak anywhere, even off the image.
+    if np.isfinite(dx) and np.isfinite(dy) and abs(dx) < size[0] / 2 and abs(dy) < size[1] / 2:
+        candidates.append(np.array([dx, dy], np.float32) * factor)
+    candidates.append(np.zeros(2, np.float32))
+    distinct: list[np.ndarray] = []
+    for candidate in candidates:
+        if all(np.linalg.norm(candidate - kept) > _SAME_SHIFT_PX for kept in distinct):
+            distinct.append(candidate)
+    return distinct
+
+
+def _best_shift(prepared_target: PreparedImage, prepared_source: PreparedImage, points: np.ndarray,
+                candidates: Sequence[np.ndarray], features: FeatureConfig) -> np.ndarray:
+    if len(candidates) == 1 or len(points) == 0:
+        return candidates[0]
+    probes = points[:: max(1, len(points) // _SHIFT_PROBES)]
+    returned = []
+    for shift in candidates:
+        _, ok = track_points_lk(prepared_target.grey, prepared_source.grey, probes, window_px=features.klt_window_px,
+                                levels=features.klt_levels, fb_max_px=features.fb_max_px, initial=probes + shift)
+        returned.append(int(ok.sum()))
+    return candidates[int(np.argmax(returned))]
 
 
 def _relative_pose(target: Keyframe, source: Keyframe) -> tuple[np.ndarray, np.ndarray] | None:

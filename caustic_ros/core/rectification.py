@@ -41,6 +41,10 @@ GEOMETRIES = ("auto", "rectified", "homography")
 
 #: Fewest RANSAC inliers a pair needs before its geometry is trusted.
 MIN_INLIERS = 20
+#: Share of the matches that must fit one epipolar geometry: measured on rendered keyframes,
+#: pairs whose tracks are right keep 0.9 or more, pairs whose tracks went astray (too little
+#: overlap, a wrong initial shift) 0.15-0.25, a share that RANSAC finds in any cloud of matches.
+MIN_INLIER_SHARE = 0.5
 #: A homography "explains" the pair when this share of the epipolar inliers lie within
 #: :data:`HOMOGRAPHY_PX` of it: the residual parallax is then below a pixel.
 HOMOGRAPHY_SHARE = 0.9
@@ -200,6 +204,10 @@ def fundamental_inliers(points_target: np.ndarray, points_source: np.ndarray, *,
     if int(inliers.sum()) < MIN_INLIERS:
         msg = f"only {int(inliers.sum())} epipolar inliers between the keyframes (need {MIN_INLIERS})"
         raise GeometryError(msg)
+    if inliers.mean() < MIN_INLIER_SHARE:
+        msg = (f"the keyframes' matches disagree: only {inliers.mean():.0%} of them fit one epipolar geometry "
+               f"(need {MIN_INLIER_SHARE:.0%}; too little overlap?)")
+        raise GeometryError(msg)
     return fundamental, inliers
 
 
@@ -337,33 +345,61 @@ def rectify_uncalibrated(fundamental: np.ndarray, points_target: np.ndarray, poi
         rectified_size=canvas)
 
 
-def relative_pose_from_matches(points_target: np.ndarray, points_source: np.ndarray, target: CameraModel,
-                               source: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The source camera's pose relative to the target from the essential matrix.
+def _skew(vector: np.ndarray) -> np.ndarray:
+    x, y, z = vector
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
-    Returns:
-        ``R (3, 3)``, unit ``t (3,)`` with ``x_source = R x_target + t`` (target optical
-        frame to source optical frame), and the ``(N,) bool`` inliers.
 
-    Raises:
-        GeometryError: too few inliers for the essential matrix.
+def pose_inliers(points_target: np.ndarray, points_source: np.ndarray, target: CameraModel, source: CameraModel,
+                 rotation: np.ndarray, translation: np.ndarray, threshold_px: float) -> np.ndarray:
+    """``(N,) bool``: matches within ``threshold_px`` (in the source image) of the epipolar line a relative pose draws.
+
+    Args:
+        points_target, points_source: ``(N, 2)`` raw pixel matches.
+        target, source: camera models.
+        rotation, translation: ``x_source = R x_target + t`` (only ``t``'s direction counts).
+        threshold_px: largest distance to the epipolar line, source pixels.
+    """
+    essential = _skew(np.asarray(translation, np.float64).reshape(3)) @ np.asarray(rotation, np.float64)
+    rays_target = np.hstack([target.undistort_points(points_target), np.ones((len(points_target), 1))])
+    rays_source = np.hstack([source.undistort_points(points_source), np.ones((len(points_source), 1))])
+    lines = rays_target @ essential.T  # (N, 3) epipolar lines in the source's normalised plane
+    distance = np.abs(np.sum(lines * rays_source, axis=1)) / np.maximum(np.hypot(lines[:, 0], lines[:, 1]), 1e-12)
+    return distance * float(source.K[0, 0]) <= threshold_px
+
+
+def relative_pose_candidates(points_target: np.ndarray, points_source: np.ndarray, target: CameraModel,
+                             source: CameraModel, fundamental: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Relative poses ``(R, t)`` (``x_source = R x_target + t``, unit ``t``) the matches allow.
+
+    A seabed is close to a plane, and for a plane the essential matrix has two
+    decompositions that both put the points in front of the cameras: one estimate is not
+    enough. The candidates are the five-point RANSAC solution, the one from the
+    fundamental matrix (``E = K_s^T F K_t`` on undistorted pixels), and the homography's
+    decompositions; the caller keeps the one that rectifies.
     """
     normalised_target = target.undistort_points(points_target).astype(np.float64)
     normalised_source = source.undistort_points(points_source).astype(np.float64)
-    # Threshold in normalised units: about one pixel of the target camera.
-    threshold = 1.0 / float(target.K[0, 0])
-    essential, flags = cv2.findEssentialMat(normalised_target, normalised_source, np.eye(3), cv2.RANSAC, 0.999,
-                                            threshold)
-    if essential is None or flags is None or essential.shape != (3, 3):
-        msg = "no essential matrix fits the matches"
-        raise GeometryError(msg)
-    count, rotation, translation, pose_flags = cv2.recoverPose(essential, normalised_target, normalised_source,
-                                                               np.eye(3), mask=flags.copy())
-    inliers = pose_flags.reshape(-1).astype(bool)
-    if count < MIN_INLIERS:
-        msg = f"only {count} matches agree with one relative pose (need {MIN_INLIERS})"
-        raise GeometryError(msg)
-    return rotation, translation.reshape(3), inliers
+    candidates: list[tuple[np.ndarray, np.ndarray]] = []
+    threshold = 1.0 / float(target.K[0, 0])  # about one pixel, in normalised units
+    essentials = []
+    found, _ = cv2.findEssentialMat(normalised_target, normalised_source, np.eye(3), cv2.RANSAC, 0.999, threshold)
+    if found is not None:
+        essentials.extend(found[i:i + 3] for i in range(0, found.shape[0] - found.shape[0] % 3, 3))
+    essentials.append(target.K.T @ fundamental @ target.K if target is source else source.K.T @ fundamental @ target.K)
+    for essential in essentials:
+        if essential.shape != (3, 3) or not np.all(np.isfinite(essential)):
+            continue
+        _, rotation, translation, _ = cv2.recoverPose(essential, normalised_target, normalised_source, np.eye(3))
+        candidates.append((rotation, translation.reshape(3)))
+    homography, _ = cv2.findHomography(normalised_target, normalised_source, cv2.RANSAC, threshold)
+    if homography is not None:
+        count, rotations, translations, _ = cv2.decomposeHomographyMat(homography, np.eye(3))
+        for index in range(count):
+            translation = translations[index].reshape(3)
+            if np.linalg.norm(translation) > 1e-9:
+                candidates.append((rotations[index], translation / np.linalg.norm(translation)))
+    return candidates
 
 
 def rectify_calibrated(target: CameraModel, source: CameraModel, rotation: np.ndarray, translation: np.ndarray,
@@ -483,11 +519,36 @@ def pair_geometry(points_target: np.ndarray, points_source: np.ndarray, target_s
             raise GeometryError(msg)
     inlier_target, inlier_source = raw_target[inliers], raw_source[inliers]
     if calibrated:
-        if relative_pose is None:
-            rotation, translation, pose_inliers = relative_pose_from_matches(inlier_target, inlier_source,
-                                                                             target_camera, source_camera)
-            inlier_target, inlier_source = inlier_target[pose_inliers], inlier_source[pose_inliers]
-        else:
-            rotation, translation = relative_pose
-        return rectify_calibrated(target_camera, source_camera, rotation, translation, inlier_target, inlier_source)
+        return _calibrated_geometry(raw_target, raw_source, inliers, fundamental, target_camera, source_camera,
+                                    relative_pose, ransac_px)
     return rectify_uncalibrated(fundamental, fit_target[inliers], fit_source[inliers], target_size, source_size)
+
+
+def _calibrated_geometry(raw_target: np.ndarray, raw_source: np.ndarray, inliers: np.ndarray, fundamental: np.ndarray,
+                         target_camera: CameraModel, source_camera: CameraModel,
+                         relative_pose: tuple[np.ndarray, np.ndarray] | None, ransac_px: float) -> PairGeometry:
+    """Calibrated rectification from a given relative pose, or the first pose candidate that rectifies."""
+    if relative_pose is not None:
+        poses = [relative_pose]
+    else:
+        poses = relative_pose_candidates(raw_target[inliers], raw_source[inliers], target_camera, source_camera,
+                                         fundamental)
+    # Matches are judged by the pose itself: with a known pose, a match off its epipolar
+    # line is wrong however many wrong matches agree with each other.
+    attempts = []
+    for rotation, translation in poses:
+        agree = pose_inliers(raw_target, raw_source, target_camera, source_camera, rotation, translation, ransac_px)
+        attempts.append((int(agree.sum()), rotation, translation, agree))
+    attempts.sort(key=lambda attempt: -attempt[0])
+    reason = "no relative pose fits the matches"
+    for count, rotation, translation, agree in attempts:
+        if count < MIN_INLIERS:
+            source = "the given relative pose" if relative_pose is not None else "one relative pose"
+            reason = f"only {count} matches agree with {source} (need {MIN_INLIERS})"
+            break
+        try:
+            return rectify_calibrated(target_camera, source_camera, rotation, translation, raw_target[agree],
+                                      raw_source[agree])
+        except GeometryError as error:
+            reason = str(error)
+    raise GeometryError(reason)
