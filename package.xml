@@ -20,6 +20,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>stereo_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <!-- optional: caustic_odometry_node broadcasts odom -> camera where tf2_ros is there -->
   <exec_depend>tf2_ros</exec_depend>

@@ -36,6 +36,7 @@ setup(
             "caustic_mask_node = caustic_ros.nodes.mask_node:main",
             "caustic_feature_node = caustic_ros.nodes.stereo_node:feature_main",
             "caustic_odometry_node = caustic_ros.nodes.stereo_node:odometry_main",
+            "caustic_corrector_node = caustic_ros.nodes.stereo_node:corrector_main",
         ],
     },
 )

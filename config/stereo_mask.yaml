@@ -87,3 +87,27 @@
     # Fewest inliers for a tracked frame, and the fastest motion taken as real (m/s).
     odometry_min_inliers: 12
     odometry_max_speed_mps: 2.0
+    # --- keyframe correction (caustic_corrector_node; replay/run with the correct stage) ---
+    # Stamps between two corrected keyframes, and the least time between a keyframe and one
+    # that fills it (s): the caustic network must have moved on.
+    keyframe_interval_s: 0.5
+    correction_min_gap_s: 0.3
+    # Earlier keyframes (pairs) kept to fill from, and the most tried per keyframe.
+    correction_history: 4
+    correction_max_sources: 3
+    # left: correct the left camera's keyframes; both: both cameras' (twice the time).
+    correct_cameras: left
+    # Pixels the mask is widened by for correction; a pixel is replaced only where it is this
+    # share brighter than its clean source (0 = every masked pixel that has one).
+    correction_margin_px: 2
+    correction_min_brightening: 0.1
+    # auto: one homography where it explains the pair (hovering, flat seabed), else rectified.
+    correction_geometry: auto
+    # Semi-global matching, as image_pipeline's disparity node names it.
+    correlation_window_size: 5
+    uniqueness_ratio: 5
+    speckle_size: 100
+    speckle_range: 2
+    disp12_max_diff: 1
+    P1: 200
+    P2: 800

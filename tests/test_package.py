@@ -31,6 +31,7 @@ RUN_TIME_KEYS: dict[str, str | None] = {
     "std_msgs": "std_msgs",
     "geometry_msgs": "geometry_msgs",
     "nav_msgs": "nav_msgs",
+    "stereo_msgs": "stereo_msgs",
     "diagnostic_msgs": "diagnostic_msgs",
     "tf2_ros": "tf2_ros",
     "ament_index_python": "ament_index_python",

@@ -46,7 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--probability", action="store_true", help="also write <cam>/caustic_probability")
     parser.add_argument("--stages", default="masks,features,odometry", metavar="STAGE[,STAGE...]",
                         help="what to make: masks (every camera), features and odometry (every stereo pair "
-                             "<rig>/left + <rig>/right, written to <rig>/features, <rig>/odometry, <rig>/path); "
+                             "<rig>/left + <rig>/right, written to <rig>/features, <rig>/odometry, <rig>/path), "
+                             "correct (keyframes every keyframe_interval_s: <cam>/image_corrected, "
+                             "image_rect_corrected, correction_mask, residual_mask, keyframe_disparity); "
                              "default: masks,features,odometry")
     parser.add_argument("--workers", type=int, default=2,
                         help="frames decoded and masked side by side while the bag is written (0: all in one "
@@ -103,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(msg)
     config = ReplayConfig(mask=mask, cameras=cameras, require_cameras=require_cameras, images=images,
                           stereo_stages=stereo_stage_factory(stages, features=stereo.features,
-                                                             odometry=stereo.odometry, odom_frame=stereo.odom_frame),
+                                                             odometry=stereo.odometry, odom_frame=stereo.odom_frame,
+                                                             correction=stereo.correction, schedule=stereo.schedule),
                           stereo_queue_size=stereo.sync_queue_size, stereo_slop_s=stereo.sync_slop_s,
                           require_transport=bool(args.input_transport),
                           input_transport=transport, overwrite=args.overwrite, compress=not args.no_compression,

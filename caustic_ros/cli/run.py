@@ -13,8 +13,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "run", help="run every caustic_ros node live on ROS 2 in one process",
         description="Start the package's stages in one process, live on ROS 2: caustic_mask_node and, with "
-                    "features or odometry among --stages, caustic_feature_node fed the masks in process (no round "
-                    "trip over topics). "
+                    "features, odometry or correct among --stages, one stereo node running them, fed the masks in "
+                    "process (no round trip over topics). "
                     "Everything from --ros-args on goes to ROS, as for any node: "
                     "caustic-ros run --params config/stereo_mask.yaml --ros-args -r __ns:=/rov -p threshold:=0.4")
     parser.add_argument("--params", type=Path, default=None, metavar="FILE.yaml",
@@ -22,7 +22,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "--params-file FILE.yaml")
     parser.add_argument("--threads", type=int, default=0, help="executor threads (0: one per CPU)")
     parser.add_argument("--stages", default="masks,features,odometry", metavar="STAGE[,STAGE...]",
-                        help="masks (every camera), features and odometry (the stereo rig left_camera + "
+                        help="masks (every camera), features, odometry and correct (the stereo rig left_camera + "
                              "right_camera); default: masks,features,odometry")
     parser.set_defaults(func=run, takes_ros_args=True)
 
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
         masks = CausticMaskNode()
         nodes.append(masks)
-        if "features" in stages:
+        if any(stage in stages for stage in ("features", "odometry", "correct")):
             from caustic_ros.nodes.stereo_node import CausticStereoNode
 
             stereo = CausticStereoNode(stages=tuple(s for s in stages if s != "masks"), masks_from_topics=False)

@@ -42,7 +42,8 @@ class DisparityConfig:
         speckle_size: largest blob of disparities, in pixels, removed as a speckle.
         speckle_range: disparity step within which a blob counts as one speckle.
         disp12_max_diff: largest left/right disagreement, pixels, before a disparity is invalid.
-        p1, p2: smoothness penalties per channel and block pixel (scaled by the block area).
+        p1, p2: OpenCV's smoothness penalties for a disparity change of 1 and of more
+            (image_pipeline's ``P1``, ``P2``).
         disparity_margin: pixels searched beyond the range the inlier matches span.
         normalise: divide both images by their local mean before matching.
         normalise_sigma_px: scale of that mean.
@@ -54,8 +55,8 @@ class DisparityConfig:
     speckle_size: int = 100
     speckle_range: int = 2
     disp12_max_diff: int = 1
-    p1: int = 8
-    p2: int = 32
+    p1: int = 200
+    p2: int = 800
     disparity_margin: int = 8
     normalise: bool = True
     normalise_sigma_px: float = 3.0
@@ -67,7 +68,7 @@ class DisparityConfig:
              f"correlation window size must be odd in [1, 21], got {self.correlation_window_size}"),
             (0 <= self.uniqueness_ratio <= 100, f"uniqueness ratio must be in [0, 100], got {self.uniqueness_ratio}"),
             (self.speckle_size >= 0 and self.speckle_range >= 0, "speckle size and range must be >= 0"),
-            (0 < self.p1 < self.p2, f"penalties must satisfy 0 < p1 < p2, got {self.p1} and {self.p2}"),
+            (0 < self.p1 < self.p2, f"P1 must be > 0 and below P2, got {self.p1} and {self.p2}"),
             (self.disparity_margin >= 0, f"disparity margin must be >= 0, got {self.disparity_margin}"),
             (self.normalise_sigma_px > 0, f"normalise sigma must be > 0 px, got {self.normalise_sigma_px}"),
             (self.median_size in (0, 3, 5), f"median size must be 0, 3 or 5, got {self.median_size}"),
@@ -96,10 +97,9 @@ class DisparityResult:
 
 
 def _matcher(config: DisparityConfig, min_disparity: int, num_disparities: int) -> cv2.StereoSGBM:
-    area = config.correlation_window_size ** 2
     return cv2.StereoSGBM_create(
         minDisparity=min_disparity, numDisparities=num_disparities, blockSize=config.correlation_window_size,
-        P1=config.p1 * area, P2=config.p2 * area, disp12MaxDiff=-1, uniquenessRatio=config.uniqueness_ratio,
+        P1=config.p1, P2=config.p2, disp12MaxDiff=-1, uniquenessRatio=config.uniqueness_ratio,
         speckleWindowSize=config.speckle_size, speckleRange=config.speckle_range, mode=cv2.StereoSGBM_MODE_HH)
 
 

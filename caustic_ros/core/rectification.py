@@ -81,6 +81,9 @@ class PairGeometry:
         row_error_px: median row difference of the rectified inliers.
         target_camera, source_camera: with both, the homography maps undistorted pixels
             (``K`` times normalised coordinates) rather than raw ones.
+        rectified_focal_px: focal length of the rectified canvas (calibrated only, else 0).
+        baseline_m: distance between the two views' centres when the relative pose was
+            given in metres (odometry), else 0.
     """
 
     kind: str
@@ -98,6 +101,8 @@ class PairGeometry:
     row_error_px: float = 0.0
     target_camera: CameraModel | None = None
     source_camera: CameraModel | None = None
+    rectified_focal_px: float = 0.0
+    baseline_m: float = 0.0
 
     def swapped(self) -> PairGeometry:
         """The same geometry with source and target exchanged (disparities change sign)."""
@@ -274,7 +279,8 @@ def _canvas(warped_corners: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarr
 def _finish_rectified(method: str, target_map: np.ndarray, source_map: np.ndarray, target_inverse: np.ndarray,
                       source_inverse: np.ndarray, rect_target: np.ndarray, rect_source: np.ndarray,
                       target_size: tuple[int, int], source_size: tuple[int, int],
-                      rectified_size: tuple[int, int]) -> PairGeometry:
+                      rectified_size: tuple[int, int], rectified_focal_px: float = 0.0,
+                      baseline_m: float = 0.0) -> PairGeometry:
     row_error = float(np.median(np.abs(rect_target[:, 1] - rect_source[:, 1])))
     if row_error > MAX_ROW_ERROR_PX:
         msg = (f"the pair cannot be rectified well: its matches are {row_error:.2f} px apart in rows after "
@@ -289,7 +295,8 @@ def _finish_rectified(method: str, target_map: np.ndarray, source_map: np.ndarra
     return PairGeometry(kind="rectified", method=method, target_size=target_size, source_size=source_size,
                         inliers=len(rect_target), rectified_size=rectified_size, target_map=target_map,
                         source_map=source_map, target_inverse=target_inverse, source_inverse=source_inverse,
-                        disparity_range=(float(low), float(high)), row_error_px=row_error)
+                        disparity_range=(float(low), float(high)), row_error_px=row_error,
+                        rectified_focal_px=rectified_focal_px, baseline_m=baseline_m)
 
 
 def rectify_uncalibrated(fundamental: np.ndarray, points_target: np.ndarray, points_source: np.ndarray,
@@ -403,7 +410,7 @@ def relative_pose_candidates(points_target: np.ndarray, points_source: np.ndarra
 
 
 def rectify_calibrated(target: CameraModel, source: CameraModel, rotation: np.ndarray, translation: np.ndarray,
-                       points_target: np.ndarray, points_source: np.ndarray) -> PairGeometry:
+                       points_target: np.ndarray, points_source: np.ndarray, *, metric: bool = False) -> PairGeometry:
     """Rectify a calibrated pair by rotating both cameras to face along a common plane (Fusiello).
 
     Args:
@@ -411,6 +418,7 @@ def rectify_calibrated(target: CameraModel, source: CameraModel, rotation: np.nd
         rotation, translation: ``x_source = R x_target + t``; only ``t``'s direction counts.
         points_target, points_source: ``(N, 2)`` raw pixel inliers, to check the rows and
             find the disparity range.
+        metric: ``t`` is in metres (odometry), so the baseline is known.
 
     Raises:
         GeometryError: no baseline, a baseline along the optical axis (forward motion),
@@ -474,7 +482,8 @@ def rectify_calibrated(target: CameraModel, source: CameraModel, rotation: np.nd
         target_inverse=inverse(target, rect_from_target, intrinsics),
         source_inverse=inverse(source, rect_from_source, source_intrinsics),
         rect_target=rect_target.astype(np.float32), rect_source=rect_source.astype(np.float32),
-        target_size=(width, height), source_size=(source.width, source.height), rectified_size=canvas)
+        target_size=(width, height), source_size=(source.width, source.height), rectified_size=canvas,
+        rectified_focal_px=float(intrinsics[0, 0]), baseline_m=length if metric else 0.0)
 
 
 def pair_geometry(points_target: np.ndarray, points_source: np.ndarray, target_size: tuple[int, int],
@@ -548,7 +557,7 @@ def _calibrated_geometry(raw_target: np.ndarray, raw_source: np.ndarray, inliers
             break
         try:
             return rectify_calibrated(target_camera, source_camera, rotation, translation, raw_target[agree],
-                                      raw_source[agree])
+                                      raw_source[agree], metric=relative_pose is not None)
         except GeometryError as error:
             reason = str(error)
     raise GeometryError(reason)

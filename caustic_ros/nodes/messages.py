@@ -11,13 +11,15 @@ import nav_msgs.msg
 import numpy as np
 import sensor_msgs.msg
 import std_msgs.msg
+import stereo_msgs.msg
 
 from caustic_ros.pipeline.output_messages import MessageTypes
 
 #: The message packages outputs are built from (imported here, so that package.xml's
 #: dependencies can be read off this file).
 _PACKAGES = {"builtin_interfaces": builtin_interfaces.msg, "geometry_msgs": geometry_msgs.msg,
-             "nav_msgs": nav_msgs.msg, "sensor_msgs": sensor_msgs.msg, "std_msgs": std_msgs.msg}
+             "nav_msgs": nav_msgs.msg, "sensor_msgs": sensor_msgs.msg, "std_msgs": std_msgs.msg,
+             "stereo_msgs": stereo_msgs.msg}
 
 
 def message_class(name: str) -> Any:

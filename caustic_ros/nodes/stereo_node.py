@@ -32,7 +32,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud
 
 from caustic_ros.core.visualize import draw_features
-from caustic_ros.errors import CausticError, GeometryError, ImageEncodingError
+from caustic_ros.errors import CausticError, ConfigError, GeometryError, ImageEncodingError
 from caustic_ros.io.camera_model import camera_model_from_camera_info
 from caustic_ros.io.image_codec import decode_compressed, decode_image
 from caustic_ros.nodes.node_main import run_node
@@ -41,15 +41,17 @@ from caustic_ros.nodes.frame_stats import LEVEL_OK, LEVEL_STALE, LEVEL_WARN, Fra
 from caustic_ros.nodes.messages import RCLPY_TYPES, message_class
 from caustic_ros.nodes.parameters import declare_parameter_table
 from caustic_ros.nodes.qos_matching import AdaptiveSubscription
-from caustic_ros.pipeline.feature_stage import FeatureStage, stereo_points_from_cloud
+from caustic_ros.pipeline.feature_stage import stereo_points_from_cloud
 from caustic_ros.pipeline.mask_processor import MaskResult
 from caustic_ros.pipeline.odometry_stage import OdometryStage
 from caustic_ros.pipeline.output_messages import MESSAGE_TYPE_NAMES, output_message
 from caustic_ros.pipeline.stage import BGR8_IMAGE, Frame, Output
+from caustic_ros.pipeline.stage_registry import stereo_stage_factory
 from caustic_ros.pipeline.stereo_parameters import STEREO_NODE_PARAMETERS, stereo_settings
 from caustic_ros.pipeline.stereo_runner import CameraPair, StereoRunner
 
 FEATURE_NODE_NAME = "caustic_feature_node"
+CORRECTOR_NODE_NAME = "caustic_corrector_node"
 ODOMETRY_NODE_NAME = "caustic_odometry_node"
 LOG_THROTTLE_S = 5.0
 QOS_REFRESH_S = 0.5
@@ -179,10 +181,11 @@ class _StereoNodeBase(Node):
 
 
 class CausticStereoNode(_StereoNodeBase):
-    """The features stage (and, with ``stages`` including odometry, the odometry) on a stereo rig.
+    """The features stage (with ``stages``: also the odometry and the correction) on a stereo rig.
 
     Args:
-        stages: ``("features",)`` or ``("features", "odometry")``.
+        stages: stereo stages in pipeline order, e.g. ``("features",)``,
+            ``("features", "odometry", "correct")`` or ``("correct",)`` (the corrector node).
         masks_from_topics: subscribe ``<cam>/caustic_mask`` (a standalone node); False: the
             masks come in process through :meth:`offer` (``caustic-ros run``).
     """
@@ -192,12 +195,12 @@ class CausticStereoNode(_StereoNodeBase):
         super().__init__(node_name, **kwargs)
         settings = self.settings
 
-        def stage_factory(rig: CameraPair) -> list[Any]:
-            made: list[Any] = [FeatureStage(rig.namespace, settings.features)]
-            if "odometry" in stages:
-                made.append(OdometryStage(rig.namespace, settings.odometry, odom_frame=settings.odom_frame))
-            return made
-
+        stage_factory = stereo_stage_factory(stages, features=settings.features, odometry=settings.odometry,
+                                             odom_frame=settings.odom_frame, correction=settings.correction,
+                                             schedule=settings.schedule)
+        if stage_factory is None:
+            msg = f"a stereo node needs features, odometry or correct among its stages, got {', '.join(stages)}"
+            raise ConfigError(msg)
         self.runner = StereoRunner([self.pair], stage_factory, queue_size=settings.sync_queue_size,
                                    slop_s=settings.sync_slop_s)
         self._images: dict[str, dict[int, Any]] = {camera: {} for camera in self.names}
@@ -221,10 +224,9 @@ class CausticStereoNode(_StereoNodeBase):
                                        max_latency_s=settings.max_latency_s,
                                        on_drop=lambda camera, reason, now: self.stats.dropped(now, late=reason == LATE)),
                            self._process)
+        topics = sorted({f"{rig.namespace}/{name}" for rig, name in self.runner.outputs()})
         self.get_logger().info(f"{' + '.join(stages)} on {self.pair.left} + {self.pair.right} -> "
-                               f"{self.pair.namespace}/features"
-                               + (f", {self.pair.namespace}/odometry" if "odometry" in stages else "")
-                               + ("" if masks_from_topics else " (masks in process)"))
+                               f"{', '.join(topics)}" + ("" if masks_from_topics else " (masks in process)"))
 
     def offer(self, frame: Frame, mask: MaskResult) -> None:
         """Hand over a masked frame in process (``caustic-ros run``: no round trip over topics)."""
@@ -271,7 +273,7 @@ class CausticStereoNode(_StereoNodeBase):
         if done is None:
             return
         outputs = list(done.outputs)
-        if self.settings.publish_features_image:
+        if self.settings.publish_features_image and "features" in done.results:
             features = done.results["features"].value
             picture = draw_features(done.pair.left.image, features.left_uv, matched=np.isfinite(features.right_uv[:, 0]))
             outputs.append(Output(self.pair.namespace, "features_image", BGR8_IMAGE, picture, done.pair.stamp_ns,
@@ -371,6 +373,26 @@ def _usage(node_class: Any, node_name: str) -> str:
 def feature_main(args: list[str] | None = None) -> int:
     """``caustic_feature_node [--ros-args ...]``."""
     return run_node(CausticStereoNode, FEATURE_NODE_NAME, lambda: _usage(CausticStereoNode, FEATURE_NODE_NAME), args)
+
+
+class CausticCorrectorNode(CausticStereoNode):
+    """Keyframe correction on a stereo rig: caustic pixels replaced from earlier keyframes.
+
+    Subscribes what ``caustic_feature_node`` does (images, ``<cam>/caustic_mask``,
+    ``camera_info``) and publishes ``<cam>/image_corrected``, ``image_rect_corrected``,
+    ``correction_mask``, ``residual_mask`` and ``keyframe_disparity`` for each keyframe. On
+    its own it places pixels from the keyframes' matches and the calibration; in
+    ``caustic-ros run --stages ...,odometry,correct`` it uses the odometry's poses too.
+    """
+
+    def __init__(self, *, node_name: str = CORRECTOR_NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name=node_name, stages=("correct",), **kwargs)
+
+
+def corrector_main(args: list[str] | None = None) -> int:
+    """``caustic_corrector_node [--ros-args ...]``."""
+    return run_node(CausticCorrectorNode, CORRECTOR_NODE_NAME,
+                    lambda: _usage(CausticCorrectorNode, CORRECTOR_NODE_NAME), args)
 
 
 def odometry_main(args: list[str] | None = None) -> int:

@@ -19,11 +19,13 @@ from caustic_ros.errors import ConfigError
 from caustic_ros.io.image_codec import encode_compressed, encode_image
 from caustic_ros.pipeline.stage import (
     BGR8_IMAGE,
+    DISPARITY_IMAGE,
     FEATURE_CLOUD,
     MONO8_IMAGE,
     ODOMETRY,
     PATH,
     PNG_IMAGE,
+    DisparityPayload,
     FeatureCloud,
     OdometryPose,
     Output,
@@ -69,6 +71,7 @@ MESSAGE_TYPE_NAMES = {
     FEATURE_CLOUD: "sensor_msgs/msg/PointCloud",
     ODOMETRY: "nav_msgs/msg/Odometry",
     PATH: "nav_msgs/msg/Path",
+    DISPARITY_IMAGE: "stereo_msgs/msg/DisparityImage",
 }
 
 
@@ -94,6 +97,8 @@ def output_message(output: Output, types: MessageTypes) -> Any:
         return _odometry(header, output.payload, types)
     if output.kind == PATH:
         return _path(header, output.payload, types)
+    if output.kind == DISPARITY_IMAGE:
+        return _disparity(header, output.payload, types)
     msg = f"no message form for stage output kind {output.kind!r}"
     raise ConfigError(msg)
 
@@ -133,6 +138,22 @@ def _path(header: Any, path: PathPoses, types: MessageTypes) -> Any:
     poses = [types.make("geometry_msgs/msg/PoseStamped", header=types.header(stamp_ns, header.frame_id),
                         pose=_pose(types, pose)) for stamp_ns, pose in zip(path.stamps_ns, path.poses)]
     return types.make("nav_msgs/msg/Path", header=header, poses=poses)
+
+
+def _disparity(header: Any, disparity: DisparityPayload, types: MessageTypes) -> Any:
+    """As stereo_image_proc's disparity node fills it: 32FC1 image, invalid = min_disparity - 1."""
+    values = np.asarray(disparity.disparity, np.float32)
+    invalid = np.float32(disparity.min_disparity - 1.0)
+    fields = encode_image(np.where(np.isfinite(values), values, invalid).astype(np.float32), "32FC1")
+    image = types.make("sensor_msgs/msg/Image", header=header, height=fields.height, width=fields.width,
+                       encoding=fields.encoding, is_bigendian=fields.is_bigendian, step=fields.step,
+                       data=types.byte_array(fields.data))
+    window = types.make("sensor_msgs/msg/RegionOfInterest", x_offset=0, y_offset=0, height=fields.height,
+                        width=fields.width, do_rectify=False)
+    return types.make("stereo_msgs/msg/DisparityImage", header=header, image=image, f=float(disparity.focal_px),
+                      t=float(disparity.baseline_m), valid_window=window,
+                      min_disparity=float(disparity.min_disparity), max_disparity=float(disparity.max_disparity),
+                      delta_d=1.0 / 16.0)
 
 
 def rotation_to_quaternion(rotation: np.ndarray) -> tuple[float, float, float, float]:

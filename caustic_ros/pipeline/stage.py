@@ -30,6 +30,7 @@ PNG_IMAGE = "png_image"  # (H, W) uint8, published as sensor_msgs/CompressedImag
 FEATURE_CLOUD = "feature_cloud"  # FeatureCloud, published as sensor_msgs/PointCloud
 ODOMETRY = "odometry"  # OdometryPose, published as nav_msgs/Odometry
 PATH = "path"  # PathPoses, published as nav_msgs/Path
+DISPARITY_IMAGE = "disparity_image"  # DisparityPayload, published as stereo_msgs/DisparityImage
 
 #: Channel names of the feature message, in VINS-Fusion's order (its estimator reads them by
 #: index: 0..5, and 6..8 whenever there are more than six).
@@ -95,6 +96,25 @@ class PathPoses:
 
     stamps_ns: tuple[int, ...]
     poses: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class DisparityPayload:
+    """A rectified disparity map as ``stereo_msgs/DisparityImage`` carries it.
+
+    Attributes:
+        disparity: ``(H, W) float32`` in pixels, ``x_left - x_right``; NaN where unknown
+            (published as ``min_disparity - 1``, stereo_image_proc's "invalid").
+        focal_px: rectified focal length (0 when unknown).
+        baseline_m: distance between the two views' centres (0 when not known in metres).
+        min_disparity, max_disparity: the searched range.
+    """
+
+    disparity: np.ndarray
+    focal_px: float
+    baseline_m: float
+    min_disparity: float
+    max_disparity: float
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,18 +4,21 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from caustic_ros.core.correction import CorrectionConfig
 from caustic_ros.core.features import FeatureConfig
 from caustic_ros.core.stereo_odometry import StereoOdometryConfig
 from caustic_ros.errors import ConfigError
+from caustic_ros.pipeline.correct_stage import CorrectStage, KeyframeSchedule
 from caustic_ros.pipeline.feature_stage import FeatureStage
 from caustic_ros.pipeline.odometry_stage import OdometryStage
 from caustic_ros.pipeline.stereo_runner import CameraPair, StereoStage
 
 #: Every stage, in the order a frame goes through them.
-STAGE_NAMES = ("masks", "features", "odometry")
-DEFAULT_STAGES = STAGE_NAMES
-#: What each stage reads from an earlier one.
-REQUIRES = {"features": "masks", "odometry": "features"}
+STAGE_NAMES = ("masks", "features", "odometry", "correct")
+#: The correction costs about half a second per keyframe: it runs when asked for.
+DEFAULT_STAGES = ("masks", "features", "odometry")
+#: What each stage reads from an earlier one (correct also uses the odometry's poses when it runs).
+REQUIRES = {"features": "masks", "odometry": "features", "correct": "masks"}
 
 
 def parse_stages(text: str | Sequence[str]) -> tuple[str, ...]:
@@ -38,17 +41,22 @@ def parse_stages(text: str | Sequence[str]) -> tuple[str, ...]:
 
 
 def stereo_stage_factory(stages: Sequence[str], *, features: FeatureConfig | None = None,
-                         odometry: StereoOdometryConfig | None = None,
-                         odom_frame: str = "odom") -> Callable[[CameraPair], list[StereoStage]] | None:
-    """``factory(rig)`` -> fresh stereo stages for one rig, or None when only masks run."""
-    chosen = [name for name in stages if name in ("features", "odometry")]
+                         odometry: StereoOdometryConfig | None = None, odom_frame: str = "odom",
+                         correction: CorrectionConfig | None = None,
+                         schedule: KeyframeSchedule | None = None) -> Callable[[CameraPair], list[StereoStage]] | None:
+    """``factory(rig)`` -> fresh stereo stages for one rig, in pipeline order, or None when only masks run."""
+    chosen = [name for name in stages if name in ("features", "odometry", "correct")]
     if not chosen:
         return None
 
     def factory(rig: CameraPair) -> list[StereoStage]:
-        made: list[StereoStage] = [FeatureStage(rig.namespace, features)]
+        made: list[StereoStage] = []
+        if "features" in chosen:
+            made.append(FeatureStage(rig.namespace, features))
         if "odometry" in chosen:
             made.append(OdometryStage(rig.namespace, odometry, odom_frame=odom_frame))
+        if "correct" in chosen:
+            made.append(CorrectStage(rig, correction, schedule))
         return made
 
     return factory

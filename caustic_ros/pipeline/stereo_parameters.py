@@ -1,4 +1,4 @@
-"""Parameters of the stereo nodes (features, odometry): one table, checked once (no rclpy).
+"""Parameters of the stereo nodes (features, odometry, correction): one table, checked once (no rclpy).
 
 ``caustic_feature_node`` and ``caustic_odometry_node`` declare the entries of
 :data:`STEREO_NODE_PARAMETERS` and build their stages with :func:`stereo_settings`, so that a
@@ -11,10 +11,14 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from caustic_ros.core.correction import CorrectionConfig
+from caustic_ros.core.disparity import DisparityConfig
 from caustic_ros.core.features import DETECTORS, FeatureConfig
+from caustic_ros.core.rectification import GEOMETRIES
 from caustic_ros.core.stereo_odometry import StereoOdometryConfig
 from caustic_ros.errors import ConfigError
 from caustic_ros.pipeline.mask_parameters import INPUT_TRANSPORTS, QOS_RELIABILITIES, is_camera_name
+from caustic_ros.pipeline.correct_stage import CORRECT_CAMERAS, KeyframeSchedule
 from caustic_ros.pipeline.parameter_table import ParameterSpec, check_values
 
 STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -52,6 +56,32 @@ STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
                   4, 1000, read_only=True),
     ParameterSpec("odometry_max_speed_mps", StereoOdometryConfig.max_speed_mps, "faster motions between frames are "
                   "taken for a lost track, never published as a jump", 0.01, 50.0, read_only=True),
+    # The keyframe corrector; the disparity names mean what image_pipeline's disparity node means by them.
+    ParameterSpec("keyframe_interval_s", KeyframeSchedule.keyframe_interval_s, "stamps between two corrected "
+                  "keyframes", 0.05, 60.0),
+    ParameterSpec("correction_min_gap_s", KeyframeSchedule.min_gap_s, "least time between a keyframe and a keyframe "
+                  "that fills it (the caustics must have moved)", 0.0, 60.0),
+    ParameterSpec("correction_history", KeyframeSchedule.history, "earlier keyframes (pairs) kept to fill from", 1,
+                  32),
+    ParameterSpec("correct_cameras", KeyframeSchedule.cameras, "left: correct the left camera's keyframes; both: "
+                  "both cameras'", choices=CORRECT_CAMERAS),
+    ParameterSpec("correction_margin_px", CorrectionConfig.margin_px, "pixels the mask is widened by for correction",
+                  0, 32),
+    ParameterSpec("correction_min_brightening", CorrectionConfig.min_brightening, "a caustic pixel is replaced only "
+                  "where it is this share brighter than its source (0 = every masked pixel)", 0.0, 5.0),
+    ParameterSpec("correction_geometry", CorrectionConfig.geometry, "auto: one homography where it explains the pair, "
+                  "else rectified; rectified; homography", choices=GEOMETRIES),
+    ParameterSpec("correction_max_sources", CorrectionConfig.max_sources, "most earlier keyframes tried per keyframe",
+                  1, 16),
+    ParameterSpec("correlation_window_size", DisparityConfig.correlation_window_size, "SGBM block side (odd)", 1, 21),
+    ParameterSpec("uniqueness_ratio", DisparityConfig.uniqueness_ratio, "per cent the best disparity's cost must "
+                  "beat the second's", 0, 100),
+    ParameterSpec("speckle_size", DisparityConfig.speckle_size, "largest disparity blob removed as a speckle, px", 0,
+                  10000),
+    ParameterSpec("speckle_range", DisparityConfig.speckle_range, "disparity step within one speckle", 0, 64),
+    ParameterSpec("disp12_max_diff", DisparityConfig.disp12_max_diff, "largest left/right disagreement, px", 0, 64),
+    ParameterSpec("P1", DisparityConfig.p1, "SGBM penalty for a disparity change of 1", 1, 100000),
+    ParameterSpec("P2", DisparityConfig.p2, "SGBM penalty for a larger disparity change (> P1)", 2, 400000),
 )
 
 
@@ -73,6 +103,8 @@ class StereoSettings:
     odom_frame: str
     features: FeatureConfig
     odometry: StereoOdometryConfig
+    correction: CorrectionConfig
+    schedule: KeyframeSchedule
 
 
 def stereo_settings(values: dict[str, Any]) -> StereoSettings:
@@ -95,8 +127,21 @@ def stereo_settings(values: dict[str, Any]) -> StereoSettings:
                                     min_landmarks=max(StereoOdometryConfig.min_landmarks,
                                                       checked["odometry_min_inliers"]),
                                     max_speed_mps=checked["odometry_max_speed_mps"])
-    node_fields = {field.name for field in dataclasses.fields(StereoSettings)} - {"features", "odometry"}
-    return StereoSettings(**{name: checked[name] for name in node_fields}, features=features, odometry=odometry)
+    disparity = DisparityConfig(correlation_window_size=checked["correlation_window_size"],
+                                uniqueness_ratio=checked["uniqueness_ratio"], speckle_size=checked["speckle_size"],
+                                speckle_range=checked["speckle_range"], disp12_max_diff=checked["disp12_max_diff"],
+                                p1=checked["P1"], p2=checked["P2"])
+    correction = CorrectionConfig(margin_px=checked["correction_margin_px"],
+                                  min_brightening=checked["correction_min_brightening"],
+                                  geometry=checked["correction_geometry"],
+                                  max_sources=checked["correction_max_sources"], disparity=disparity)
+    schedule = KeyframeSchedule(keyframe_interval_s=checked["keyframe_interval_s"],
+                                min_gap_s=checked["correction_min_gap_s"], history=checked["correction_history"],
+                                cameras=checked["correct_cameras"])
+    stage_fields = {"features", "odometry", "correction", "schedule"}
+    node_fields = {field.name for field in dataclasses.fields(StereoSettings)} - stage_fields
+    return StereoSettings(**{name: checked[name] for name in node_fields}, features=features, odometry=odometry,
+                          correction=correction, schedule=schedule)
 
 
 def default_stereo_values() -> dict[str, Any]:

@@ -65,5 +65,5 @@ def test_bad_inputs_are_refused() -> None:
         rectified_disparity(left, right[:, :-1], disparity_range=(-12.0, -6.0))
     with pytest.raises(ImageEncodingError, match="invalid mask"):
         rectified_disparity(left, right, disparity_range=(-12.0, -6.0), left_invalid=np.zeros((3, 3), bool))
-    with pytest.raises(ConfigError, match="p1 < p2"):
-        DisparityConfig(p1=40, p2=10)
+    with pytest.raises(ConfigError, match="P1 must be > 0 and below P2"):
+        DisparityConfig(p1=400, p2=100)

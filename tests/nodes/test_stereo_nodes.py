@@ -255,3 +255,40 @@ def test_the_odometry_node_turns_feature_messages_into_odometry(peer: Any, domai
     final = odometry[-1].pose.pose.position
     assert 0.1 < float(np.linalg.norm([final.x, final.y, final.z])) < 0.4
     assert os.path.exists(tmp_path / "odometry.log")
+
+
+CORRECTOR_NODE = [sys.executable, "-c", "import sys; from caustic_ros.nodes.stereo_node import corrector_main; "
+                  "sys.exit(corrector_main())"]
+
+
+def test_the_corrector_node_publishes_corrected_keyframes_that_differ_only_where_it_says(
+        peer: Any, domain_id: int, tmp_path: Path, rendered_dive: Any) -> None:
+    from sensor_msgs.msg import Image
+
+    from caustic_ros.io.image_codec import decode_image
+
+    sequence, samples = rendered_dive
+    log = tmp_path / "corrector.log"
+    process = start([*CORRECTOR_NODE, "--ros-args", "-p", "keyframe_interval_s:=0.5"], domain_id, log)
+    corrected: list[Any] = []
+    replaced: list[Any] = []
+    peer.node.create_subscription(Image, "/stereo/left/image_corrected", corrected.append, reliable_qos(10))
+    peer.node.create_subscription(Image, "/stereo/left/correction_mask", replaced.append, reliable_qos(10))
+    sent: dict[int, np.ndarray] = {}
+    try:
+        driver = Driver(peer, masks=True)
+        assert peer.spin_until(lambda: driver.connected() or process.poll() is not None, 40.0), log.read_text()
+        peer.spin_for(1.0)
+        for sample in samples[:11]:  # 1.0 s: keyframes at 0, 0.5 and 1.0 s
+            sent[driver.send(sequence, sample)] = sample.left.image
+            peer.spin_for(0.2)
+        assert peer.spin_until(lambda: len(corrected) >= 2 and len(replaced) >= 2, 30.0), log.read_text()
+        assert process.poll() is None
+    finally:
+        stop(process)
+    for image_msg, mask_msg in zip(corrected, replaced):
+        stamp = image_msg.header.stamp.sec * 1_000_000_000 + image_msg.header.stamp.nanosec
+        assert mask_msg.header.stamp == image_msg.header.stamp and image_msg.header.frame_id == "stereo_left_optical"
+        image, mask = decode_image(image_msg), decode_image(mask_msg)
+        kept = mask == 0
+        assert np.array_equal(image[kept], sent[stamp][kept]) and not kept.all()

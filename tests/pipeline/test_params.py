@@ -122,7 +122,7 @@ def test_strict_reading_refuses_an_unknown_parameter_and_suggests_the_known_one(
 
 def test_an_unknown_name_without_a_close_match_lists_the_known_names(tmp_path):
     path = write(tmp_path, "caustic_mask_node:\n  ros__parameters:\n    frobnicate: true\n")
-    with pytest.raises(ConfigError, match=r"unknown parameter frobnicate; known parameters: cameras, .*threshold"):
+    with pytest.raises(ConfigError, match=r"unknown parameter frobnicate; known parameters: .*cameras, .*threshold"):
         load_mask_params(path, strict=True)
     assert load_mask_params(path).unknown_message().startswith("unknown parameter frobnicate; known parameters:")
 

@@ -374,3 +374,25 @@ def test_a_single_image_model_reports_no_temporal_reference(small_dive, tmp_path
     summary = replay_bag(small_dive, tmp_path / "out", config=ReplayConfig())
     assert summary.model_name == "onnx:caustic_seg.onnx"
     assert all(report.reference_frames_mean is None for report in summary.cameras)
+
+
+def test_the_correct_stage_writes_corrected_keyframes_with_their_source_stamps(small_dive, tmp_path):
+    from caustic_ros.pipeline.stage_registry import parse_stages, stereo_stage_factory
+
+    stages = parse_stages("masks,features,odometry,correct")
+    summary = replay_bag(small_dive, tmp_path / "out",
+                         config=ReplayConfig(stereo_stages=stereo_stage_factory(stages)))
+    images = dict(decoded_output(tmp_path / "out", "/stereo/left/image_raw/compressed"))
+    corrected = decoded_output(tmp_path / "out", "/stereo/left/image_corrected")
+    replaced = dict(decoded_output(tmp_path / "out", "/stereo/left/correction_mask"))
+    # 12 frames at 10 Hz: keyframes at 0, 0.5 and 1.0 s; the first has nothing earlier to fill from.
+    assert len(corrected) == 2 and set(replaced) == {log_time for log_time, _ in corrected}
+    for log_time, message in corrected:
+        assert message.header.stamp == images[log_time].header.stamp
+        image = decode_any(message, "sensor_msgs/msg/Image")
+        source = decode_any(images[log_time], "sensor_msgs/msg/CompressedImage")
+        kept = decode_any(replaced[log_time], "sensor_msgs/msg/Image") == 0
+        assert np.array_equal(image[kept], source[kept]) and not kept.all()
+    record = json.loads(summary.summary_path.read_text())
+    stereo = next(iter(record["stereo"].values()))
+    assert stereo["correct"]["corrected"] == 2 and stereo["correct"]["keyframes"] == 3

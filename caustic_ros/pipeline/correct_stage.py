@@ -1,0 +1,257 @@
+"""The keyframe correction stage: caustic pixels of keyframes replaced from earlier keyframes.
+
+Every ``keyframe_interval_s`` of stamps a stereo pair becomes a keyframe. Its cameras'
+images (and masks) are corrected with :func:`caustic_ros.core.correction.correct_keyframe`
+from the keyframes kept before it: both cameras of the rig, at least ``min_gap_s``
+earlier so that the caustic network has moved (two cameras at one instant see the same
+caustics: a rig pair cannot fill itself). With the odometry stage before it, each
+keyframe carries its pose, the pairs are rectified with the calibration and the relative
+pose, and candidates are tried nearest first; without it, newest first.
+
+Per corrected camera it publishes, with the keyframe's header: ``image_corrected``,
+``image_rect_corrected``, ``correction_mask``, ``residual_mask`` and ``keyframe_disparity``
+(``stereo_msgs/DisparityImage``, as stereo_image_proc fills it: ``f`` the rectified focal
+length, ``t`` the baseline in metres where the odometry gives it, 0 otherwise).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from caustic_ros.core.camera_model import CameraModel
+from caustic_ros.core.correction import CorrectionConfig, CorrectionResult, Keyframe, correct_keyframe
+from caustic_ros.core.stereo_odometry import TrackingState
+from caustic_ros.errors import ConfigError, GeometryError
+from caustic_ros.pipeline.stage import (
+    BGR8_IMAGE,
+    DISPARITY_IMAGE,
+    MONO8_IMAGE,
+    DisparityPayload,
+    Output,
+    StageResult,
+    StereoFrame,
+)
+from caustic_ros.pipeline.stereo_runner import CameraPair
+
+CORRECT_CAMERAS = ("left", "both")
+#: Each corrected camera's outputs (last parts under the camera's namespace) and their kinds;
+#: a mono camera's images go out as mono8.
+OUTPUT_KINDS = {"image_corrected": BGR8_IMAGE, "image_rect_corrected": BGR8_IMAGE, "correction_mask": MONO8_IMAGE,
+                "residual_mask": MONO8_IMAGE, "keyframe_disparity": DISPARITY_IMAGE}
+
+
+def _under(namespace: str, camera: str) -> str:
+    """``camera`` relative to ``namespace`` (``left`` for ``/stereo/left`` under ``/stereo``)."""
+    prefix = namespace.rstrip("/") + "/"
+    if not camera.startswith(prefix) or camera == prefix:
+        msg = f"the corrector publishes under each camera: {camera} must lie under the rig namespace {namespace or '/'}"
+        raise ConfigError(msg)
+    return camera[len(prefix):]
+
+
+@dataclasses.dataclass(frozen=True)
+class KeyframeSchedule:
+    """When a pair becomes a keyframe and which earlier keyframes may fill it.
+
+    Attributes:
+        keyframe_interval_s: stamps between two keyframes.
+        min_gap_s: least time between a keyframe and a source: the caustics must have moved.
+        history: keyframes (pairs) kept as sources.
+        cameras: ``"left"`` corrects the left camera's keyframes, ``"both"`` both cameras'.
+    """
+
+    keyframe_interval_s: float = 0.5
+    min_gap_s: float = 0.3
+    history: int = 4
+    cameras: str = "left"
+
+    def __post_init__(self) -> None:
+        checks = (
+            (0.05 <= self.keyframe_interval_s <= 60.0,
+             f"keyframe interval must be in [0.05, 60] s, got {self.keyframe_interval_s}"),
+            (0.0 <= self.min_gap_s <= 60.0, f"min gap must be in [0, 60] s, got {self.min_gap_s}"),
+            (1 <= self.history <= 32, f"keyframe history must be in [1, 32], got {self.history}"),
+            (self.cameras in CORRECT_CAMERAS,
+             f"correct cameras must be one of {', '.join(CORRECT_CAMERAS)}, got {self.cameras!r}"),
+        )
+        for ok, msg in checks:
+            if not ok:
+                raise ConfigError(msg)
+
+
+@dataclasses.dataclass
+class CorrectionCounts:
+    """What the stage did over a run, for summaries and diagnostics."""
+
+    keyframes: int = 0
+    corrected: int = 0
+    replaced_px: int = 0
+    caustic_px: int = 0
+    unfilled_px: int = 0
+    rejected_sources: int = 0
+    last_rejection: str = ""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Kept:
+    keyframe: Keyframe
+    camera: str
+    frame_id: str
+
+
+class CorrectStage:
+    """Keyframe-pair correction (paper Sec. 3) as a stereo stage.
+
+    Args:
+        rig: the rig; its cameras must lie under its namespace, since the outputs go to each
+            camera's namespace (``/stereo/left/image_corrected``) as a stereo stage's topics
+            are named from the rig's.
+        config: the corrector's settings.
+        schedule: keyframes and sources.
+        masks_stage: the frame stage whose value carries each camera's ``mask``.
+        odometry_stage: the stereo stage whose value carries the left camera's ``pose``
+            and ``state`` (used when it ran before this one and tracks).
+    """
+
+    name: ClassVar[str] = "correct"
+
+    def __init__(self, rig: CameraPair, config: CorrectionConfig | None = None, schedule: KeyframeSchedule | None = None,
+                 *, masks_stage: str = "masks", odometry_stage: str = "odometry") -> None:
+        self.rig = rig
+        self.namespace = rig.namespace
+        self._camera_names = {camera: _under(rig.namespace, camera) for camera in (rig.left, rig.right)}
+        self.config = config or CorrectionConfig()
+        self.schedule = schedule or KeyframeSchedule()
+        self.masks_stage = masks_stage
+        self.odometry_stage = odometry_stage
+        self.counts = CorrectionCounts()
+        self._history: collections.deque[tuple[_Kept, _Kept]] = collections.deque(maxlen=self.schedule.history)
+        self._last_keyframe_ns: int | None = None
+
+    def outputs(self) -> dict[str, str]:
+        cameras = self._camera_names.values() if self.schedule.cameras == "both" else [self._camera_names[self.rig.left]]
+        return {f"{camera}/{name}": kind for camera in cameras for name, kind in OUTPUT_KINDS.items()}
+
+    def process(self, pair: StereoFrame, upstream: Mapping[str, StageResult]) -> StageResult:
+        """Correct the pair when it is a keyframe; otherwise nothing.
+
+        Raises:
+            GeometryError: a pair without masks, or images and masks of different sizes.
+        """
+        if self._last_keyframe_ns is not None and (
+                pair.stamp_ns - self._last_keyframe_ns < self.schedule.keyframe_interval_s * 1e9):
+            return StageResult(value=None)
+        self._last_keyframe_ns = pair.stamp_ns
+        left_pose, right_pose = self._poses(pair, upstream)
+        kept = (_Kept(self._keyframe(pair.left, pair.left_results, left_pose), pair.left.camera, pair.left.frame_id),
+                _Kept(self._keyframe(pair.right, pair.right_results, right_pose), pair.right.camera,
+                      pair.right.frame_id))
+        self.counts.keyframes += 1
+        outputs: list[Output] = []
+        results: dict[str, CorrectionResult] = {}
+        targets = kept if self.schedule.cameras == "both" else kept[:1]
+        for target in targets:
+            sources = self._sources(target, pair.stamp_ns)
+            if not sources:
+                continue
+            result = correct_keyframe(target.keyframe, sources, self.config)
+            results[target.camera] = result
+            self._count(target, result)
+            outputs.extend(self._outputs(target, result, pair.stamp_ns))
+        self._history.append(kept)
+        return StageResult(value=results, outputs=tuple(outputs))
+
+    def summary(self) -> dict[str, Any]:
+        counts = self.counts
+        return {"keyframes": counts.keyframes, "corrected": counts.corrected, "replaced_px": counts.replaced_px,
+                "unfilled_share": round(counts.unfilled_px / counts.caustic_px, 4) if counts.caustic_px else None,
+                "rejected_sources": counts.rejected_sources}
+
+    def _keyframe(self, frame: Any, results: Mapping[str, Any], pose: np.ndarray | None) -> Keyframe:
+        mask_result = results.get(self.masks_stage)
+        if mask_result is None:
+            msg = f"correction needs the {self.masks_stage} stage: no mask for {frame.camera}"
+            raise GeometryError(msg)
+        camera: CameraModel | None = frame.camera_model
+        if camera is not None and (camera.width, camera.height) != (frame.image.shape[1], frame.image.shape[0]):
+            msg = (f"{frame.camera}/camera_info is {camera.width}x{camera.height}, its image "
+                   f"{frame.image.shape[1]}x{frame.image.shape[0]}")
+            raise GeometryError(msg)
+        image = frame.image
+        if image.ndim == 3 and image.shape[2] == 4:
+            image = np.ascontiguousarray(image[..., :3])
+        return Keyframe(image=image, mask=np.asarray(mask_result.mask), stamp_s=frame.stamp_s, camera=camera,
+                        pose=pose, name=f"{frame.camera}@{frame.stamp_s:.3f}")
+
+    def _poses(self, pair: StereoFrame, upstream: Mapping[str, StageResult]) -> tuple[np.ndarray | None, ...]:
+        odometry = upstream.get(self.odometry_stage)
+        estimate = None if odometry is None else odometry.value
+        # A held or predicted pose (lost track) would place pixels wrongly; the first frame's
+        # (initialising: the map's origin) is as good as any tracked one.
+        if estimate is None or getattr(estimate, "state", TrackingState.LOST) == TrackingState.LOST:
+            return None, None
+        left = np.asarray(estimate.pose, np.float64)
+        right = None
+        left_model, right_model = pair.left.camera_model, pair.right.camera_model
+        if left_model is not None and right_model is not None:
+            right = left @ _left_T_right(left_model, right_model)
+        return left, right
+
+    def _sources(self, target: _Kept, stamp_ns: int) -> list[Keyframe]:
+        earliest = stamp_ns - self.schedule.min_gap_s * 1e9
+        candidates = [kept.keyframe for pair in self._history for kept in pair
+                      if kept.keyframe.stamp_s * 1e9 <= earliest + 1]
+        pose = target.keyframe.pose
+        if pose is not None and all(candidate.pose is not None for candidate in candidates):
+            # Nearest first: the most overlap, and the least change of view.
+            candidates.sort(key=lambda candidate: float(np.linalg.norm(candidate.pose[:3, 3] - pose[:3, 3])))
+        else:
+            candidates.sort(key=lambda candidate: -candidate.stamp_s)
+        return candidates
+
+    def _count(self, target: _Kept, result: CorrectionResult) -> None:
+        counts = self.counts
+        counts.corrected += 1
+        counts.replaced_px += result.replaced
+        counts.unfilled_px += result.unfilled
+        counts.caustic_px += int(np.count_nonzero(target.keyframe.mask))
+        for report in result.sources:
+            if report.rejected:
+                counts.rejected_sources += 1
+                counts.last_rejection = f"{report.name}: {report.rejected}"
+
+    def _outputs(self, target: _Kept, result: CorrectionResult, stamp_ns: int) -> list[Output]:
+        kind = BGR8_IMAGE if result.corrected.ndim == 3 else MONO8_IMAGE
+
+        def output(name: str, payload_kind: str, payload: Any) -> Output:
+            return Output(self.namespace, f"{self._camera_names[target.camera]}/{name}", payload_kind, payload,
+                          stamp_ns, target.frame_id)
+
+        # An input of one channel is published mono8, every other as bgr8 (the stage works in BGR).
+        outputs = [output("image_corrected", kind, result.corrected),
+                   output("correction_mask", MONO8_IMAGE, result.correction_mask),
+                   output("residual_mask", MONO8_IMAGE, result.residual_mask)]
+        if result.rectified_corrected is not None and result.disparity is not None and result.geometry is not None:
+            outputs.append(output("image_rect_corrected", kind, result.rectified_corrected))
+            outputs.append(output("keyframe_disparity", DISPARITY_IMAGE,
+                                  DisparityPayload(disparity=result.disparity.left,
+                                                   focal_px=result.geometry.rectified_focal_px,
+                                                   baseline_m=result.geometry.baseline_m,
+                                                   min_disparity=float(result.disparity.min_disparity),
+                                                   max_disparity=float(result.disparity.min_disparity
+                                                                       + result.disparity.num_disparities - 1))))
+        return outputs
+
+
+def _left_T_right(left: CameraModel, right: CameraModel) -> np.ndarray:
+    """``(4, 4)``: right optical frame -> left optical frame of a rectified rig (REP-104 ``R``, ``P``)."""
+    baseline = float((left.P[0, 3] - right.P[0, 3]) / right.P[0, 0])
+    transform = np.eye(4)
+    transform[:3, :3] = left.R.T @ right.R
+    transform[:3, 3] = left.R.T @ np.array([baseline, 0.0, 0.0])
+    return transform
