@@ -25,9 +25,9 @@ def run(args: argparse.Namespace) -> int:
 
     import cv2
 
-    from caustic_ros.core.visualize import contact_sheet, draw_features, overlay_mask, trajectory_plot
+    from caustic_ros.core.visualize import contact_sheet, disparity_view, draw_features, overlay_mask, trajectory_plot
     from caustic_ros.errors import BagError
-    from caustic_ros.evaluation.dive_report import odometry_reports, sample_frames
+    from caustic_ros.evaluation.dive_report import corrected_keyframes, odometry_reports, sample_frames
     from caustic_ros.pipeline.mask_processor import MaskConfig
     from caustic_ros.pipeline.params import MaskParams, load_mask_params
     from caustic_ros.pipeline.replay import ReplayConfig, TerminalProgress, replay_bag
@@ -42,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
     # The params file is read as replay reads it: its cameras and transport describe the live rig.
     config = ReplayConfig(mask=mask, cameras=cameras, require_cameras=False, input_transport=transport,
                           require_transport=False, overwrite=args.overwrite,
-                          stereo_stages=stereo_stage_factory(DEFAULT_STAGES, features=stereo.features,
-                                                             odometry=stereo.odometry, odom_frame=stereo.odom_frame),
+                          stereo_stages=stereo_stage_factory((*DEFAULT_STAGES, "correct"), features=stereo.features,
+                                                             odometry=stereo.odometry, odom_frame=stereo.odom_frame,
+                                                             correction=stereo.correction, schedule=stereo.schedule),
                           stereo_queue_size=stereo.sync_queue_size, stereo_slop_s=stereo.sync_slop_s)
     summary = replay_bag(args.bag, output_bag, config=config, progress=TerminalProgress(sys.stderr))
     print(summary.one_line())
@@ -61,6 +62,20 @@ def run(args: argparse.Namespace) -> int:
     if rows:
         cv2.imwrite(str(sheet_path), contact_sheet(rows, titles=["image", "caustic mask", "overlay",
                                                                  "features (filled: stereo)"]))
+    keyframes = corrected_keyframes(output_bag, args.sheet_frames)
+    correction_path = args.output / "correction_sheet.png"
+    if keyframes:
+        cv2.imwrite(str(correction_path), contact_sheet(
+            [[k.image, overlay_mask(k.image, k.mask), k.corrected, overlay_mask(k.corrected, k.replaced),
+              disparity_view(k.disparity, k.image.shape)] for k in keyframes],
+            titles=["keyframe", "caustic mask", "corrected", "replaced pixels", "disparity (rectified)"]))
+    for rig, record in summary.stereo.items():
+        correct = record.get("correct") or {}
+        if correct.get("corrected"):
+            unfilled = correct["unfilled_share"]
+            print(f"{rig}: {correct['corrected']} of {correct['keyframes']} keyframes corrected, "
+                  f"{correct['replaced_px']} pixels replaced"
+                  + (f", {100 * unfilled:.0f} % of caustic pixels left unfilled" if unfilled is not None else ""))
     reports = odometry_reports(output_bag)
     plot_path = args.output / "odometry.png"
     for report in reports:
@@ -73,5 +88,6 @@ def run(args: argparse.Namespace) -> int:
         cv2.imwrite(str(plot_path), trajectory_plot(paths, title=f"{reports[0].topic}, top view"))
         (args.output / "odometry.json").write_text(json.dumps([r.to_dict() for r in reports], indent=2) + "\n")
     print(f"demo: bag {output_bag}\n      contact sheet {sheet_path}"
+          + (f"\n      correction sheet {correction_path}" if keyframes else "")
           + (f"\n      odometry plot {plot_path}" if reports else "") + f"\n      summary {summary.summary_path}")
     return 0

@@ -148,3 +148,41 @@ def trajectory_plot(paths: dict[str, np.ndarray], *, size: tuple[int, int] = (64
     cv2.putText(plot, f"{title}  (grid {step:g} m, dot = start)".strip(), (12, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
                 (20, 20, 20), 1, cv2.LINE_AA)
     return plot
+
+
+def disparity_image(disparity: np.ndarray) -> np.ndarray:
+    """``(H, W, 3) uint8`` colour-mapped disparities for viewing (turbo, low to high); unknown ones black.
+
+    The colours span the 2nd to 98th percentile, so that a few wild values at the canvas
+    border do not flatten the seabed's relief into one colour.
+    """
+    known = np.isfinite(disparity)
+    view = np.zeros((*disparity.shape, 3), np.uint8)
+    if not known.any():
+        return view
+    low, high = (float(v) for v in np.percentile(disparity[known], [2.0, 98.0]))
+    scaled = np.zeros(disparity.shape, np.uint8)
+    share = np.clip((disparity[known] - low) / max(high - low, 1e-6), 0.0, 1.0)
+    scaled[known] = np.rint(255.0 * share).astype(np.uint8)
+    colours = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
+    view[known] = colours[known]
+    return view
+
+
+def disparity_view(disparity: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+    """A disparity map as a tile of an image's ``shape``: colour-mapped, turned upright, scaled.
+
+    A pair whose baseline runs along the image's columns is rectified onto a canvas turned a
+    quarter: it is turned back so that it lies like its image. A pair placed by one
+    homography has no disparity; its tile says so.
+    """
+    height, width = int(shape[0]), int(shape[1])
+    if disparity is None:
+        tile = np.full((height, width, 3), 96, np.uint8)
+        cv2.putText(tile, "homography: no disparity", (8, height // 2), cv2.FONT_HERSHEY_SIMPLEX,
+                    max(0.4, width / 900), (235, 235, 235), 1, cv2.LINE_AA)
+        return tile
+    view = disparity_image(disparity)
+    if (view.shape[0] > view.shape[1]) != (height > width):
+        view = cv2.rotate(view, cv2.ROTATE_90_CLOCKWISE)
+    return cv2.resize(view, (width, height), interpolation=cv2.INTER_NEAREST)

@@ -165,6 +165,65 @@ def sample_frames(bag_path: str | Path, count: int, *, camera: str | None = None
     return samples
 
 
+@dataclasses.dataclass(frozen=True)
+class CorrectedKeyframe:
+    """A keyframe the correct stage wrote: the frame, its mask, the corrected image and disparity.
+
+    Attributes:
+        image, mask, corrected: ``(H, W[, 3]) uint8`` as recorded and as published.
+        replaced: ``(H, W) uint8``, 255 where a pixel was replaced.
+        disparity: ``(Hr, Wr) float32`` rectified disparity, NaN unknown, or None (homography pair).
+    """
+
+    image: np.ndarray
+    mask: np.ndarray
+    corrected: np.ndarray
+    replaced: np.ndarray
+    disparity: np.ndarray | None
+
+
+def corrected_keyframes(bag_path: str | Path, count: int, *, camera: str | None = None) -> list[CorrectedKeyframe]:
+    """``count`` corrected keyframes of one camera (default: the first with any) spread over a replayed bag."""
+    wanted = {"image_corrected": "corrected", "correction_mask": "replaced", "caustic_mask": "mask",
+              "keyframe_disparity": "disparity"}
+    parts: dict[tuple[str, int], dict[str, tuple[bytes, str]]] = {}
+    with open_bag(Path(bag_path)) as bag:
+        for message in bag.messages():
+            topic, msgtype = message.connection.topic, message.connection.msgtype
+            camera_name, _, last = topic.rpartition("/")
+            if last in wanted:
+                key = (camera_name, _stamp_ns(bag.deserialize(message.data, msgtype)))
+                parts.setdefault(key, {})[wanted[last]] = (message.data, msgtype)
+            elif msgtype in IMAGE_TYPES and (topic.endswith("/image_raw") or topic.endswith("/image_raw/compressed")):
+                key = (topic.removesuffix("/compressed").rsplit("/", 1)[0],
+                       _stamp_ns(bag.deserialize(message.data, msgtype)))
+                parts.setdefault(key, {})["image"] = (message.data, msgtype)
+        keys = sorted(key for key, found in parts.items() if {"image", "mask", "corrected", "replaced"} <= set(found))
+        if not keys:
+            return []
+        chosen = camera or keys[0][0]
+        keys = [key for key in keys if key[0] == chosen]
+        step = max(1, len(keys) // max(1, count))
+        keyframes = []
+        for key in keys[::step][:count]:
+            found = parts[key]
+
+            def decoded(name: str) -> np.ndarray:
+                data, msgtype = found[name]
+                return decode_any(bag.deserialize(data, msgtype), msgtype)
+
+            disparity = None
+            if "disparity" in found:
+                data, msgtype = found["disparity"]
+                message = bag.deserialize(data, msgtype)
+                values = decode_any(message.image, "sensor_msgs/msg/Image").astype(np.float32)
+                disparity = np.where(values < message.min_disparity, np.nan, values).astype(np.float32)
+            keyframes.append(CorrectedKeyframe(image=decoded("image"), mask=decoded("mask"),
+                                               corrected=decoded("corrected"), replaced=decoded("replaced"),
+                                               disparity=disparity))
+    return keyframes
+
+
 def _left_features(cloud: Any) -> tuple[np.ndarray, np.ndarray]:
     channels = {channel.name: np.asarray(channel.values) for channel in cloud.channels}
     left = channels["camera_id"] == 0

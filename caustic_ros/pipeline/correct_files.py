@@ -21,6 +21,7 @@ import numpy as np
 
 from caustic_ros.core.camera_model import CameraModel
 from caustic_ros.core.correction import CorrectionConfig, CorrectionResult, Keyframe, correct_pair
+from caustic_ros.core.visualize import disparity_image
 from caustic_ros.errors import ConfigError, ImageEncodingError
 from caustic_ros.io.camera_model import load_camera_yaml
 from caustic_ros.io.image_files import read_image, write_png
@@ -102,25 +103,6 @@ def _read_camera(path: Path, image: np.ndarray) -> CameraModel:
                f"{image.shape[1]}x{image.shape[0]}")
         raise ConfigError(msg)
     return camera
-
-
-def disparity_image(disparity: np.ndarray) -> np.ndarray:
-    """``(H, W, 3) uint8`` colour-mapped disparities for viewing (turbo, low to high); unknown ones black.
-
-    The colours span the 2nd to 98th percentile, so that a few wild values at the canvas
-    border do not flatten the seabed's relief into one colour.
-    """
-    known = np.isfinite(disparity)
-    view = np.zeros((*disparity.shape, 3), np.uint8)
-    if not known.any():
-        return view
-    low, high = (float(v) for v in np.percentile(disparity[known], [2.0, 98.0]))
-    scaled = np.zeros(disparity.shape, np.uint8)
-    share = np.clip((disparity[known] - low) / max(high - low, 1e-6), 0.0, 1.0)
-    scaled[known] = np.rint(255.0 * share).astype(np.uint8)
-    colours = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
-    view[known] = colours[known]
-    return view
 
 
 def _outputs(output_dir: Path, image: Path) -> list[Path]:

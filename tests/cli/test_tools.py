@@ -95,6 +95,11 @@ def test_demo_replays_a_dive_and_writes_bag_contact_sheet_odometry_plot_and_summ
     odometry = json.loads((tmp_path / "demo" / "odometry.json").read_text())[0]
     assert odometry["topic"] == "/stereo/odometry" and odometry["ate_percent_of_distance"] < 5.0
     assert "/stereo/odometry: 12 poses" in result.stdout
+    # 12 frames at 10 Hz: keyframes at 0, 0.5 and 1.0 s, the first with nothing earlier to fill from.
+    assert stereo["correct"]["keyframes"] == 3 and stereo["correct"]["corrected"] == 2
+    correction = cv2.imread(str(tmp_path / "demo" / "correction_sheet.png"))
+    assert correction is not None and correction.shape[1] > 5 * 320  # keyframe|mask|corrected|replaced|disparity
+    assert "2 of 3 keyframes corrected" in result.stdout
     again = cli("demo", "--bag", str(bag), "--output", str(tmp_path / "demo"), "--params", str(params))
     assert again.returncode == 1 and "exists" in again.stderr  # never replaces without --overwrite
 
