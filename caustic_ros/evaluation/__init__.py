@@ -18,8 +18,12 @@ Modules:
   held-out stereo sequences under caustic-free, unmasked and default conditions;
 - ``benchmarks``, ``stage_benchmarks``: ``caustic-ros bench`` for the mask stage and the
   stereo stages;
+- ``correction_evaluation``: ``caustic-ros eval --correction`` for the keyframe corrector
+  (residual caustic light, band-passed fidelity, untouched pixels, ablations, timing);
+- ``reconstruction``: Structure-from-Motion figures with pycolmap (images registered,
+  sparse points, reprojection error; the paper's Table 3);
 - ``dive_report``: what ``make demo`` shows of a replayed dive (frames, odometry against
-  the truth);
+  the truth, corrected keyframes);
 - ``report``: table formatting for every result's ``lines()``.
 
 Evaluation sits above ``core``, ``synth``, ``io`` and ``pipeline`` and below the CLI; it
