@@ -163,18 +163,22 @@ def _generate(monkeypatch: pytest.MonkeyPatch, environment: dict[str, str]) -> l
     return list(description.args[0])
 
 
-def test_the_launch_file_declares_namespace_params_and_use_sim_time_and_passes_them_to_the_node(
+def test_the_launch_file_declares_namespace_params_use_sim_time_and_correct_and_passes_them_to_the_nodes(
         monkeypatch: pytest.MonkeyPatch, launch_modules: dict[str, types.ModuleType]) -> None:
     actions = _generate(monkeypatch, {})
     arguments = {a.args[0]: a.kwargs for a in actions if type(a).__name__ == "DeclareLaunchArgument"}
-    assert set(arguments) == {"namespace", "params", "use_sim_time"}
-    assert arguments["namespace"]["default_value"] == ""
+    assert set(arguments) == {"namespace", "params", "use_sim_time", "correct"}
+    assert arguments["namespace"]["default_value"] == "" and arguments["correct"]["default_value"] == "false"
     assert arguments["use_sim_time"]["default_value"] == "false"
     params = Path(arguments["params"]["default_value"])
     assert params.parts[-3:] == ("caustic_ros", "config", "stereo_mask.yaml") and params.is_file()
     nodes = [a for a in actions if type(a).__name__ == "Node"]
     assert [n.kwargs["executable"] for n in nodes] == ["caustic_mask_node", "caustic_feature_node",
-                                                        "caustic_odometry_node"]
+                                                        "caustic_odometry_node", "caustic_corrector_node"]
+    condition = launch_modules["launch.conditions"].IfCondition
+    assert [n.kwargs["condition"] for n in nodes] == [None, None, None,
+                                                      condition(launch_modules["launch.substitutions"]
+                                                                .LaunchConfiguration("correct"))]
     setup_py = (REPO / "setup.py").read_text()
     configuration = launch_modules["launch.substitutions"].LaunchConfiguration
     value = launch_modules["launch_ros.parameter_descriptions"].ParameterValue
