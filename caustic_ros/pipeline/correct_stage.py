@@ -5,8 +5,10 @@ images (and masks) are corrected with :func:`caustic_ros.core.correction.correct
 from the keyframes kept before it: both cameras of the rig, at least ``min_gap_s``
 earlier so that the caustic network has moved (two cameras at one instant see the same
 caustics: a rig pair cannot fill itself). With the odometry stage before it, each
-keyframe carries its pose, the pairs are rectified with the calibration and the relative
-pose, and candidates are tried nearest first; without it, newest first.
+keyframe carries its pose and the pairs are rectified with the calibration and the
+relative pose; with the features' stereo depth too, the candidates are tried in the order
+of the share of the keyframe's caustic pixels they are predicted to see clean
+(:mod:`caustic_ros.core.keyframes`); otherwise newest first.
 
 Per corrected camera it publishes, with the keyframe's header: ``image_corrected``,
 ``image_rect_corrected``, ``correction_mask``, ``residual_mask`` and ``keyframe_disparity``
@@ -25,6 +27,7 @@ import numpy as np
 
 from caustic_ros.core.camera_model import CameraModel
 from caustic_ros.core.correction import CorrectionConfig, CorrectionResult, Keyframe, correct_keyframe
+from caustic_ros.core.keyframes import rank_sources
 from caustic_ros.core.stereo_odometry import TrackingState
 from caustic_ros.errors import ConfigError, GeometryError
 from caustic_ros.pipeline.stage import (
@@ -114,6 +117,8 @@ class CorrectStage:
         config: the corrector's settings.
         schedule: keyframes and sources.
         masks_stage: the frame stage whose value carries each camera's ``mask``.
+        features_stage: the stereo stage whose value's ``cloud`` gives the scene depth
+            that ranks the sources (:mod:`caustic_ros.core.keyframes`).
         odometry_stage: the stereo stage whose value carries the left camera's ``pose``
             and ``state`` (used when it ran before this one and tracks).
     """
@@ -121,13 +126,15 @@ class CorrectStage:
     name: ClassVar[str] = "correct"
 
     def __init__(self, rig: CameraPair, config: CorrectionConfig | None = None, schedule: KeyframeSchedule | None = None,
-                 *, masks_stage: str = "masks", odometry_stage: str = "odometry") -> None:
+                 *, masks_stage: str = "masks", features_stage: str = "features",
+                 odometry_stage: str = "odometry") -> None:
         self.rig = rig
         self.namespace = rig.namespace
         self._camera_names = {camera: _under(rig.namespace, camera) for camera in (rig.left, rig.right)}
         self.config = config or CorrectionConfig()
         self.schedule = schedule or KeyframeSchedule()
         self.masks_stage = masks_stage
+        self.features_stage = features_stage
         self.odometry_stage = odometry_stage
         self.counts = CorrectionCounts()
         self._history: collections.deque[tuple[_Kept, _Kept]] = collections.deque(maxlen=self.schedule.history)
@@ -155,8 +162,9 @@ class CorrectStage:
         outputs: list[Output] = []
         results: dict[str, CorrectionResult] = {}
         targets = kept if self.schedule.cameras == "both" else kept[:1]
+        depth_m = self._scene_depth(upstream)
         for target in targets:
-            sources = self._sources(target, pair.stamp_ns)
+            sources = self._sources(target, pair.stamp_ns, depth_m)
             if not sources:
                 continue
             result = correct_keyframe(target.keyframe, sources, self.config)
@@ -202,17 +210,21 @@ class CorrectStage:
             right = left @ _left_T_right(left_model, right_model)
         return left, right
 
-    def _sources(self, target: _Kept, stamp_ns: int) -> list[Keyframe]:
+    def _sources(self, target: _Kept, stamp_ns: int, depth_m: float | None) -> list[Keyframe]:
         earliest = stamp_ns - self.schedule.min_gap_s * 1e9
         candidates = [kept.keyframe for pair in self._history for kept in pair
                       if kept.keyframe.stamp_s * 1e9 <= earliest + 1]
-        pose = target.keyframe.pose
-        if pose is not None and all(candidate.pose is not None for candidate in candidates):
-            # Nearest first: the most overlap, and the least change of view.
-            candidates.sort(key=lambda candidate: float(np.linalg.norm(candidate.pose[:3, 3] - pose[:3, 3])))
-        else:
-            candidates.sort(key=lambda candidate: -candidate.stamp_s)
-        return candidates
+        return [rank.keyframe for rank in rank_sources(target.keyframe, candidates, depth_m=depth_m)]
+
+    def _scene_depth(self, upstream: Mapping[str, StageResult]) -> float | None:
+        """The median depth of the pair's stereo features (the features stage's points), if any."""
+        features = upstream.get(self.features_stage)
+        cloud = getattr(getattr(features, "value", None), "cloud", None)
+        if cloud is None or not len(cloud):
+            return None
+        depths = np.asarray(cloud.points, np.float64)[:, 2]
+        depths = depths[np.isfinite(depths) & (depths > 0)]
+        return float(np.median(depths)) if len(depths) >= 10 else None
 
     def _count(self, target: _Kept, result: CorrectionResult) -> None:
         counts = self.counts
