@@ -242,7 +242,7 @@ class CausticMaskNode(Node):
         stage = self._stage
         try:
             image = decode_compressed(msg) if isinstance(msg, CompressedImage) else decode_image(msg)
-            frame = Frame.from_header(channel.namespace, image, msg.header)
+            frame = Frame.from_header(channel.namespace, image, msg.header, encoding=getattr(msg, "encoding", ""))
             result = stage.process(frame)
         except ImageEncodingError as exc:
             channel.stats.rejected(time.monotonic(), str(exc))

@@ -18,6 +18,7 @@ worker thread, so the executor never blocks on the stages.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Sequence
@@ -261,10 +262,10 @@ class CausticStereoNode(_StereoNodeBase):
             except ImageEncodingError as exc:
                 self._reject(f"{camera}: {exc}")
                 return
-            frame = Frame.from_header(camera, image, first.header)
+            frame = Frame.from_header(camera, image, first.header, encoding=getattr(first, "encoding", ""))
             mask = MaskResult(mask=mask_array, probability=None, seconds=0.0)
         if frame.camera_model is None and camera in self.camera_models:
-            frame = Frame(frame.camera, frame.image, frame.stamp_ns, frame.frame_id, self.camera_models[camera])
+            frame = dataclasses.replace(frame, camera_model=self.camera_models[camera])
         failed_before = self.runner.counts.failed[self.pair.namespace]
         done = self.runner.offer(frame, {"masks": mask})
         if self.runner.counts.failed[self.pair.namespace] > failed_before:

@@ -31,10 +31,11 @@ from caustic_ros.core.keyframes import rank_sources
 from caustic_ros.core.stereo_odometry import TrackingState
 from caustic_ros.errors import ConfigError, GeometryError
 from caustic_ros.pipeline.stage import (
-    BGR8_IMAGE,
     DISPARITY_IMAGE,
+    ENCODED_IMAGE,
     MONO8_IMAGE,
     DisparityPayload,
+    EncodedImage,
     Output,
     StageResult,
     StereoFrame,
@@ -42,10 +43,19 @@ from caustic_ros.pipeline.stage import (
 from caustic_ros.pipeline.stereo_runner import CameraPair
 
 CORRECT_CAMERAS = ("left", "both")
-#: Each corrected camera's outputs (last parts under the camera's namespace) and their kinds;
-#: a mono camera's images go out as mono8.
-OUTPUT_KINDS = {"image_corrected": BGR8_IMAGE, "image_rect_corrected": BGR8_IMAGE, "correction_mask": MONO8_IMAGE,
-                "residual_mask": MONO8_IMAGE, "keyframe_disparity": DISPARITY_IMAGE}
+#: Each corrected camera's outputs (last parts under the camera's namespace) and their kinds.
+OUTPUT_KINDS = {"image_corrected": ENCODED_IMAGE, "image_rect_corrected": ENCODED_IMAGE,
+                "correction_mask": MONO8_IMAGE, "residual_mask": MONO8_IMAGE, "keyframe_disparity": DISPARITY_IMAGE}
+#: Encodings the corrected images keep; any other (16-bit, float) goes out as mono8 or bgr8,
+#: the 8-bit images the corrector works on.
+_KEPT_ENCODINGS = frozenset({"mono8", "8UC1", "bgr8", "8UC3", "rgb8", "bgra8", "rgba8", "bayer_rggb8", "bayer_bggr8",
+                             "bayer_gbrg8", "bayer_grbg8"})
+
+
+def _output_encoding(source_encoding: str, image: np.ndarray) -> str:
+    if source_encoding in _KEPT_ENCODINGS and (image.ndim == 2) == (source_encoding in ("mono8", "8UC1")):
+        return source_encoding
+    return "bgr8" if image.ndim == 3 else "mono8"
 
 
 def _under(namespace: str, camera: str) -> str:
@@ -105,6 +115,7 @@ class _Kept:
     keyframe: Keyframe
     camera: str
     frame_id: str
+    encoding: str = ""
 
 
 class CorrectStage:
@@ -155,9 +166,10 @@ class CorrectStage:
             return StageResult(value=None)
         self._last_keyframe_ns = pair.stamp_ns
         left_pose, right_pose = self._poses(pair, upstream)
-        kept = (_Kept(self._keyframe(pair.left, pair.left_results, left_pose), pair.left.camera, pair.left.frame_id),
+        kept = (_Kept(self._keyframe(pair.left, pair.left_results, left_pose), pair.left.camera, pair.left.frame_id,
+                      pair.left.encoding),
                 _Kept(self._keyframe(pair.right, pair.right_results, right_pose), pair.right.camera,
-                      pair.right.frame_id))
+                      pair.right.frame_id, pair.right.encoding))
         self.counts.keyframes += 1
         outputs: list[Output] = []
         results: dict[str, CorrectionResult] = {}
@@ -193,6 +205,8 @@ class CorrectStage:
         image = frame.image
         if image.ndim == 3 and image.shape[2] == 4:
             image = np.ascontiguousarray(image[..., :3])
+        if image.dtype == np.uint16:  # 16-bit cameras are corrected (and published) at 8 bits
+            image = (image >> 8).astype(np.uint8)
         return Keyframe(image=image, mask=np.asarray(mask_result.mask), stamp_s=frame.stamp_s, camera=camera,
                         pose=pose, name=f"{frame.camera}@{frame.stamp_s:.3f}")
 
@@ -238,18 +252,19 @@ class CorrectStage:
                 counts.last_rejection = f"{report.name}: {report.rejected}"
 
     def _outputs(self, target: _Kept, result: CorrectionResult, stamp_ns: int) -> list[Output]:
-        kind = BGR8_IMAGE if result.corrected.ndim == 3 else MONO8_IMAGE
+        encoding = _output_encoding(target.encoding, result.corrected)
 
         def output(name: str, payload_kind: str, payload: Any) -> Output:
             return Output(self.namespace, f"{self._camera_names[target.camera]}/{name}", payload_kind, payload,
                           stamp_ns, target.frame_id)
 
-        # An input of one channel is published mono8, every other as bgr8 (the stage works in BGR).
-        outputs = [output("image_corrected", kind, result.corrected),
+        # The camera's own encoding where it is an 8-bit one (the corrector works on 8-bit images).
+        outputs = [output("image_corrected", ENCODED_IMAGE, EncodedImage(result.corrected, encoding)),
                    output("correction_mask", MONO8_IMAGE, result.correction_mask),
                    output("residual_mask", MONO8_IMAGE, result.residual_mask)]
         if result.rectified_corrected is not None and result.disparity is not None and result.geometry is not None:
-            outputs.append(output("image_rect_corrected", kind, result.rectified_corrected))
+            outputs.append(output("image_rect_corrected", ENCODED_IMAGE,
+                                  EncodedImage(result.rectified_corrected, encoding)))
             outputs.append(output("keyframe_disparity", DISPARITY_IMAGE,
                                   DisparityPayload(disparity=result.disparity.left,
                                                    focal_px=result.geometry.rectified_focal_px,

@@ -20,12 +20,14 @@ from caustic_ros.io.image_codec import encode_compressed, encode_image
 from caustic_ros.pipeline.stage import (
     BGR8_IMAGE,
     DISPARITY_IMAGE,
+    ENCODED_IMAGE,
     FEATURE_CLOUD,
     MONO8_IMAGE,
     ODOMETRY,
     PATH,
     PNG_IMAGE,
     DisparityPayload,
+    EncodedImage,
     FeatureCloud,
     OdometryPose,
     Output,
@@ -72,6 +74,7 @@ MESSAGE_TYPE_NAMES = {
     ODOMETRY: "nav_msgs/msg/Odometry",
     PATH: "nav_msgs/msg/Path",
     DISPARITY_IMAGE: "stereo_msgs/msg/DisparityImage",
+    ENCODED_IMAGE: "sensor_msgs/msg/Image",
 }
 
 
@@ -82,8 +85,12 @@ def output_message(output: Output, types: MessageTypes) -> Any:
         ConfigError: an output kind without a message form.
     """
     header = types.header(output.stamp_ns, output.frame_id)
-    if output.kind in (MONO8_IMAGE, BGR8_IMAGE):
-        fields = encode_image(output.payload, "mono8" if output.kind == MONO8_IMAGE else "bgr8")
+    if output.kind in (MONO8_IMAGE, BGR8_IMAGE, ENCODED_IMAGE):
+        if output.kind == ENCODED_IMAGE:
+            encoded: EncodedImage = output.payload
+            fields = encode_image(encoded.image, encoded.encoding)
+        else:
+            fields = encode_image(output.payload, "mono8" if output.kind == MONO8_IMAGE else "bgr8")
         return types.make("sensor_msgs/msg/Image", header=header, height=fields.height, width=fields.width,
                           encoding=fields.encoding, is_bigendian=fields.is_bigendian, step=fields.step,
                           data=types.byte_array(fields.data))

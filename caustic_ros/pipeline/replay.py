@@ -707,7 +707,8 @@ class _MaskStage:
             return _FrameOutcome(stream, log_time_ns, None, str(exc))
         except Exception as exc:  # a decoder tripping over bytes no camera wrote is still one bad frame
             return _FrameOutcome(stream, log_time_ns, None, f"undecodable image ({type(exc).__name__}: {exc})")
-        frame = Frame.from_header(stream.camera, image, message.header, camera_model)
+        frame = Frame.from_header(stream.camera, image, message.header, camera_model,
+                                  encoding=getattr(message, "encoding", ""))
         try:
             result = self.stage.process(frame)
         except ImageEncodingError as exc:  # a decodable image the mask stage cannot take; ModelError propagates

@@ -31,6 +31,7 @@ FEATURE_CLOUD = "feature_cloud"  # FeatureCloud, published as sensor_msgs/PointC
 ODOMETRY = "odometry"  # OdometryPose, published as nav_msgs/Odometry
 PATH = "path"  # PathPoses, published as nav_msgs/Path
 DISPARITY_IMAGE = "disparity_image"  # DisparityPayload, published as stereo_msgs/DisparityImage
+ENCODED_IMAGE = "encoded_image"  # EncodedImage, published as sensor_msgs/Image in its own encoding
 
 #: Channel names of the feature message, in VINS-Fusion's order (its estimator reads them by
 #: index: 0..5, and 6..8 whenever there are more than six).
@@ -99,6 +100,19 @@ class PathPoses:
 
 
 @dataclasses.dataclass(frozen=True)
+class EncodedImage:
+    """An image to publish in a given encoding (a camera's own, for outputs that stand in for its frames).
+
+    Attributes:
+        image: ``(H, W)`` or ``(H, W, 3)`` BGR, the dtype the encoding's depth needs.
+        encoding: a ``sensor_msgs/Image`` encoding the codec writes (``rgb8``, ``bayer_rggb8``, ...).
+    """
+
+    image: np.ndarray
+    encoding: str
+
+
+@dataclasses.dataclass(frozen=True)
 class DisparityPayload:
     """A rectified disparity map as ``stereo_msgs/DisparityImage`` carries it.
 
@@ -127,6 +141,7 @@ class Frame:
         stamp_ns: the header stamp in nanoseconds.
         frame_id: the header's frame id (the camera's optical frame).
         camera_model: its calibration, where a ``camera_info`` was seen.
+        encoding: the source message's encoding (``sensor_msgs/Image``), or ``""`` (compressed).
     """
 
     camera: str
@@ -134,13 +149,14 @@ class Frame:
     stamp_ns: int
     frame_id: str = ""
     camera_model: CameraModel | None = None
+    encoding: str = ""
 
     @classmethod
     def from_header(cls, camera: str, image: np.ndarray, header: Any,
-                    camera_model: CameraModel | None = None) -> Frame:
+                    camera_model: CameraModel | None = None, *, encoding: str = "") -> Frame:
         """The frame of a decoded image message, from its ``std_msgs/Header`` (rclpy or rosbags)."""
         return cls(camera=camera, image=image, stamp_ns=stamp_to_ns(header.stamp), frame_id=str(header.frame_id),
-                   camera_model=camera_model)
+                   camera_model=camera_model, encoding=str(encoding))
 
     @property
     def stamp_s(self) -> float:

@@ -68,7 +68,8 @@ def test_keyframes_are_corrected_from_earlier_ones_with_the_odometry_poses(dive)
         topics = {output.topic: output for output in outcome.outputs}
         assert {"/stereo/left/image_corrected", "/stereo/left/correction_mask",
                 "/stereo/left/residual_mask"} <= set(topics)
-        image = topics["/stereo/left/image_corrected"].payload
+        assert topics["/stereo/left/image_corrected"].payload.encoding == "bgr8"  # what the frames said: nothing
+        image = topics["/stereo/left/image_corrected"].payload.image
         replaced = topics["/stereo/left/correction_mask"].payload > 0
         assert topics["/stereo/left/image_corrected"].stamp_ns == outcome.pair.stamp_ns
         assert np.array_equal(image[~replaced], outcome.pair.left.image[~replaced])
@@ -94,6 +95,25 @@ def test_disparity_images_are_filled_as_stereo_image_proc_fills_them(dive) -> No
     assert message.f > 0 and message.t > 0  # calibrated, and metric from the odometry
     values = np.frombuffer(message.image.data.tobytes(), np.float32)
     assert np.all(values >= message.min_disparity - 1) and np.all(values <= message.max_disparity)
+
+
+def test_corrected_images_keep_the_cameras_own_8_bit_encoding(dive) -> None:
+    import dataclasses
+
+    from rosbags.typesys import Stores, get_typestore
+
+    from caustic_ros.io.image_codec import decode_image
+
+    _, frames = dive
+    rgb = [tuple((dataclasses.replace(frame, encoding="rgb8"), mask, truth) for frame, mask, truth in pair)
+           for pair in frames[:6]]
+    _, done = _run(rgb, lambda rig: [CorrectStage(rig)])
+    corrected = [output for outcome, _ in done for output in outcome.outputs
+                 if output.topic == "/stereo/left/image_corrected"]
+    assert len(corrected) == 1 and corrected[0].payload.encoding == "rgb8"
+    message = output_message(corrected[0], MessageTypes.from_typestore(get_typestore(Stores.ROS2_JAZZY)))
+    assert message.encoding == "rgb8"
+    assert np.array_equal(decode_image(message), corrected[0].payload.image)  # decoded back to BGR, unchanged
 
 
 def test_without_odometry_the_pairs_are_uncalibrated_or_from_their_own_matches(dive) -> None:
