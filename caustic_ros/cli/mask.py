@@ -6,9 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from caustic_ros.errors import CausticError, ConfigError, ImageEncodingError
+from caustic_ros.errors import CausticError, ConfigError
 from caustic_ros.io.image_files import read_image, write_png
 
 

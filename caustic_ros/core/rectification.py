@@ -526,7 +526,6 @@ def pair_geometry(points_target: np.ndarray, points_source: np.ndarray, target_s
         if geometry == "homography":
             msg = f"no homography explains {HOMOGRAPHY_SHARE:.0%} of the pair's matches to {HOMOGRAPHY_PX:g} px"
             raise GeometryError(msg)
-    inlier_target, inlier_source = raw_target[inliers], raw_source[inliers]
     if calibrated:
         return _calibrated_geometry(raw_target, raw_source, inliers, fundamental, target_camera, source_camera,
                                     relative_pose, ransac_px)

@@ -652,9 +652,7 @@ class CorrectionEvaluation:
     """
 
     def __init__(self, config: CorrectionEvaluationConfig) -> None:
-        from caustic_ros.core.segmentation import OnnxSegmenter
-        from caustic_ros.evaluation.families import TRAIN_FAMILIES_KEY
-        from caustic_ros.evaluation.mask_evaluation import evaluation_families
+        from caustic_ros.evaluation.mask_evaluation import evaluated_model
         from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
 
         self.config = config
@@ -662,11 +660,8 @@ class CorrectionEvaluation:
         if config.long_side is not None:
             mask_config = dataclasses.replace(mask_config, inference_long_side=config.long_side)
         self.processor = MaskProcessor(mask_config)
-        segmenter = self.processor.segmenter
-        assert isinstance(segmenter, OnnxSegmenter)
-        self.model_name = segmenter.path.name
-        self.trained_on = segmenter.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
-        self.families = evaluation_families(segmenter.metadata, config.families)
+        model = evaluated_model(self.processor, config.families)
+        self.model_name, self.trained_on, self.families = model.name, model.trained_on, model.families
 
     def lines(self) -> tuple[str, ...]:
         config = self.config

@@ -22,7 +22,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from caustic_ros.core.metrics import ConfusionCounts, SegmentationScores
 
@@ -172,6 +172,36 @@ def evaluation_families(metadata: Mapping[str, str], named: Sequence[str] | None
         msg = "the model was trained on every scene family; name --families to evaluate"
         raise ConfigError(msg)
     return held_out_families(metadata, SCENE_FAMILIES)
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluatedModel:
+    """The model an evaluation runs and the families it runs on.
+
+    Attributes:
+        name: the model file's name.
+        trained_on: the families its metadata says it was trained on (``unknown`` if it does not say).
+        families: the families to evaluate on (:func:`evaluation_families`).
+    """
+
+    name: str
+    trained_on: str
+    families: tuple[str, ...]
+
+
+def evaluated_model(processor: Any, named: Sequence[str] | None = None) -> EvaluatedModel:
+    """What :class:`EvaluatedModel` says of a mask processor's ONNX model.
+
+    Raises:
+        ConfigError: as :func:`evaluation_families`.
+    """
+    from caustic_ros.core.segmentation import OnnxSegmenter
+    from caustic_ros.evaluation.families import TRAIN_FAMILIES_KEY
+
+    segmenter = processor.segmenter
+    assert isinstance(segmenter, OnnxSegmenter)
+    return EvaluatedModel(name=segmenter.path.name, trained_on=segmenter.metadata.get(TRAIN_FAMILIES_KEY, "unknown"),
+                          families=evaluation_families(segmenter.metadata, named))
 
 
 def percent(share: float) -> str:

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from caustic_ros.errors import ConfigError
-from caustic_ros.evaluation.mask_evaluation import EVAL_SEED_BASE, evaluation_families
+from caustic_ros.evaluation.mask_evaluation import EVAL_SEED_BASE
 
 if TYPE_CHECKING:
     from caustic_ros.evaluation.feature_quality import FeatureQualityResult
@@ -172,17 +172,13 @@ class StereoEvaluation:
     """
 
     def __init__(self, config: StereoEvaluationConfig) -> None:
-        from caustic_ros.core.segmentation import OnnxSegmenter
-        from caustic_ros.evaluation.families import TRAIN_FAMILIES_KEY
+        from caustic_ros.evaluation.mask_evaluation import evaluated_model
         from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
 
         self.config = config
         self.processor = MaskProcessor(MaskConfig(model_path=config.model_path, threads=config.threads))
-        segmenter = self.processor.segmenter
-        assert isinstance(segmenter, OnnxSegmenter)
-        self.model_name = segmenter.path.name
-        self.trained_on = segmenter.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
-        self.families = evaluation_families(segmenter.metadata, config.families)
+        model = evaluated_model(self.processor, config.families)
+        self.model_name, self.trained_on, self.families = model.name, model.trained_on, model.families
 
     def lines(self) -> tuple[str, ...]:
         """What is about to run."""
