@@ -359,20 +359,44 @@ def place_pixels(target: Keyframe, source: Keyframe, points_target: np.ndarray, 
     if geometry.kind == "homography":
         return _Placement(geometry.source_coordinates(), geometry, None)
     disparity = _pair_disparity(target, source, geometry, config)
+    coordinates = source_pixels(geometry, disparity.left if config.use_disparity else None)
+    return _Placement(coordinates, geometry, disparity)
+
+
+def source_pixels(geometry: PairGeometry, disparity: np.ndarray | None) -> np.ndarray:
+    """Where every target pixel lies in the source, by the rectified disparity (Eq. 1 and 2).
+
+    A target pixel goes to its rectified coordinates ``(x, y)``, to the source's rectified
+    pixel ``(x - d(x, y), y)`` (``d = x_target - x_source``: Eq. 1 read from the target's
+    side, Eq. 2 from the source's) and back to the source's raw pixels, through the
+    geometry's tables: the maps are composed, so the source is resampled once.
+
+    Args:
+        geometry: a rectified pair.
+        disparity: ``(Hr, Wr) float32`` target disparities on the rectified canvas, NaN
+            unknown; None places every pixel at the same rectified coordinates (no disparity).
+
+    Returns:
+        ``(H, W, 2) float32`` raw source pixel coordinates, NaN where the disparity is unknown
+        or the point falls off the source's rectified canvas.
+    """
     rect_coordinates = geometry.target_inverse  # (H, W, 2) rectified coordinates of each target pixel
-    if config.use_disparity:
-        along_row = cv2.remap(np.nan_to_num(disparity.left, nan=np.inf), rect_coordinates[..., 0],
+    if rect_coordinates is None or geometry.source_map is None:
+        msg = "placement by disparity needs a rectified pair"
+        raise GeometryError(msg)
+    if disparity is None:
+        along_row = np.zeros(rect_coordinates.shape[:2], np.float32)
+    else:
+        along_row = cv2.remap(np.nan_to_num(disparity, nan=np.inf).astype(np.float32), rect_coordinates[..., 0],
                               rect_coordinates[..., 1], cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                               borderValue=np.inf)
-    else:
-        along_row = np.zeros(target.mask.shape, np.float32)
     source_rect_x = (rect_coordinates[..., 0] - along_row).astype(np.float32)
     known = np.isfinite(source_rect_x)
     source_rect_x[~known] = -1e6
     coordinates = cv2.remap(geometry.source_map, source_rect_x, rect_coordinates[..., 1], cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=(-1e6, -1e6))
-    coordinates[~known] = np.nan
-    return _Placement(coordinates, geometry, disparity)
+    coordinates[~known | (coordinates < -1e5).any(axis=-1)] = np.nan
+    return coordinates
 
 
 def _pair_disparity(target: Keyframe, source: Keyframe, geometry: PairGeometry,

@@ -105,3 +105,49 @@ def test_mismatched_images_masks_and_settings_are_refused(sequence) -> None:
         CorrectionConfig(geometry="magic")
     with pytest.raises(ConfigError, match="descriptor matching"):
         CorrectionConfig(matching="descriptor", detector="shi_tomasi")
+
+
+def _identity_pair(width: int, height: int, shift: float) -> "PairGeometry":
+    """A rectified pair whose canvas is the target itself and the source the canvas shifted by ``shift`` px."""
+    from caustic_ros.core.rectification import PairGeometry
+
+    columns, rows = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
+    grid = np.stack([columns, rows], axis=-1)
+    shifted = grid.copy()
+    shifted[..., 0] += shift  # source raw x = rectified x + shift
+    back = grid.copy()
+    back[..., 0] -= shift
+    return PairGeometry(kind="rectified", method="uncalibrated", target_size=(width, height),
+                        source_size=(width, height), inliers=100, rectified_size=(width, height), target_map=grid,
+                        source_map=shifted, target_inverse=grid, source_inverse=back)
+
+
+def test_the_replacement_equations_on_a_hand_built_disparity() -> None:
+    from caustic_ros.core.correction import source_pixels
+
+    geometry = _identity_pair(40, 30, shift=3.0)
+    # A seabed sloping away row by row: whole-pixel disparities from 2 to 11.
+    disparity = np.repeat((2 + np.arange(30) // 3).astype(np.float32)[:, None], 40, axis=1)
+    disparity[10:14, 20:25] = np.nan  # nothing known there
+    placed = source_pixels(geometry, disparity)
+    columns = np.arange(40, dtype=np.float32)[None, :].repeat(30, axis=0)
+    rows = np.arange(30, dtype=np.float32)[:, None].repeat(40, axis=1)
+    known = np.isfinite(disparity)
+    assert np.isnan(placed[~known]).all()
+    known &= columns - np.nan_to_num(disparity) >= 0  # seabed points the source's canvas holds
+    # Eq. 1, from the target: x_source = x_target - d on the rectified rows, then the source's table (+3 px).
+    assert np.allclose(placed[..., 0][known], (columns - disparity + 3.0)[known], atol=1e-4)
+    assert np.allclose(placed[..., 1][known], rows[known], atol=1e-4)
+    # Eq. 2, from the source: its disparities (x_source - x_target = -d, at x_target - d) lead back.
+    source_disparity = np.full((30, 40), np.nan, np.float32)
+    for row, column in zip(*np.nonzero(known)):
+        d = disparity[row, column]
+        if column - d >= 0:
+            source_disparity[row, int(column - d)] = -d
+    back = source_pixels(geometry.swapped(), source_disparity)
+    for row, column in zip(*np.nonzero(known)):
+        source_column = int(column - disparity[row, column] + 3)  # the source's raw pixel of that seabed point
+        if 0 <= source_column - 3 and source_column < 40:
+            assert back[row, source_column] == pytest.approx([column, row], abs=1e-4)
+    # Without the disparity (the released code) every pixel keeps its rectified column.
+    assert np.allclose(source_pixels(geometry, None)[..., 0], columns + 3.0)
