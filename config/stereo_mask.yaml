@@ -103,6 +103,9 @@
     correction_min_brightening: 0.1
     # auto: one homography where it explains the pair (hovering, flat seabed), else rectified.
     correction_geometry: auto
+    # What the matcher compares: rank (rank transform; tolerant of the keyframes' different
+    # light, measured best), normalised (divided by the local mean) or raw.
+    disparity_cost: rank
     # Semi-global matching, as image_pipeline's disparity node names it.
     correlation_window_size: 5
     uniqueness_ratio: 5

@@ -3,9 +3,12 @@
 The two keyframes are lit differently — that is why one can fill the other — so the
 matching cost must not care about light that multiplies the seabed's colour. OpenCV's
 semi-global matcher over all 8 paths (``MODE_HH``, the paper's 8 directions) compares
-x-derivatives of the images; on the raw images those derivatives scale with the light,
-so both images are first divided by their local mean (the same normalisation the feature
-stage uses), which turns a multiplicative light field into a constant.
+x-derivatives of the images, which scale with the light. OpenCV has no census cost, so
+the images it matches are first rank-transformed (each pixel: how many of its 7x7
+neighbours are darker; Zabih and Woodfill's scalar sibling of census), which no
+monotonic change of light alters. Measured on rendered keyframes 0.5 s apart of the
+tuning families (share of caustic pixels placed within 1 px of their true source pixel,
+8 pairs): rank 0.875, the images divided by their local mean 0.860, raw 0.714.
 
 Caustic pixels are matched anyway by the matcher but cannot be trusted (a bright line
 in one image, seabed in the other), and occlusions fail the left/right consistency
@@ -30,6 +33,9 @@ from caustic_ros.errors import ConfigError, ImageEncodingError
 
 #: OpenCV's matcher reports disparities in 1/16 pixel.
 _SGBM_SCALE = 16.0
+MATCHING_COSTS = ("normalised", "rank", "raw")
+#: Half side of the rank transform's window.
+_RANK_RADIUS = 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,8 +51,12 @@ class DisparityConfig:
         p1, p2: OpenCV's smoothness penalties for a disparity change of 1 and of more
             (image_pipeline's ``P1``, ``P2``).
         disparity_margin: pixels searched beyond the range the inlier matches span.
-        normalise: divide both images by their local mean before matching.
-        normalise_sigma_px: scale of that mean.
+        cost: what the matcher compares: ``"normalised"`` (both images divided by their
+            local mean, then OpenCV's Birchfield–Tomasi cost on x-derivatives), ``"rank"``
+            (the rank transform of Zabih and Woodfill, census's scalar sibling: each pixel
+            replaced by how many of its 7x7 neighbours are darker, which no monotonic change
+            of light alters) or ``"raw"`` (the images as they are).
+        normalise_sigma_px: scale of the local mean of ``"normalised"``.
         median_size: median filter after the fill (3 or 5; 0 = off).
     """
 
@@ -58,7 +68,7 @@ class DisparityConfig:
     p1: int = 200
     p2: int = 800
     disparity_margin: int = 8
-    normalise: bool = True
+    cost: str = "rank"
     normalise_sigma_px: float = 3.0
     median_size: int = 5
 
@@ -70,6 +80,7 @@ class DisparityConfig:
             (self.speckle_size >= 0 and self.speckle_range >= 0, "speckle size and range must be >= 0"),
             (0 < self.p1 < self.p2, f"P1 must be > 0 and below P2, got {self.p1} and {self.p2}"),
             (self.disparity_margin >= 0, f"disparity margin must be >= 0, got {self.disparity_margin}"),
+            (self.cost in MATCHING_COSTS, f"matching cost must be one of {', '.join(MATCHING_COSTS)}, got {self.cost!r}"),
             (self.normalise_sigma_px > 0, f"normalise sigma must be > 0 px, got {self.normalise_sigma_px}"),
             (self.median_size in (0, 3, 5), f"median size must be 0, 3 or 5, got {self.median_size}"),
         )
@@ -195,9 +206,25 @@ def fill_gaps_8_directions(disparity: np.ndarray) -> np.ndarray:
     return filled
 
 
+def rank_transform(grey: np.ndarray, radius: int = _RANK_RADIUS) -> np.ndarray:
+    """``(H, W) uint8``: how many pixels of the ``(2r+1)^2`` window are darker than its centre, scaled to 0..255."""
+    padded = cv2.copyMakeBorder(grey, radius, radius, radius, radius, cv2.BORDER_REFLECT)
+    height, width = grey.shape
+    count = np.zeros(grey.shape, np.uint8)
+    for dy in range(2 * radius + 1):
+        for dx in range(2 * radius + 1):
+            if dy == radius and dx == radius:
+                continue
+            count += padded[dy:dy + height, dx:dx + width] < grey
+    neighbours = (2 * radius + 1) ** 2 - 1
+    return cv2.convertScaleAbs(count, alpha=255.0 / neighbours)
+
+
 def _matching_image(grey: np.ndarray, config: DisparityConfig) -> np.ndarray:
-    if not config.normalise:
+    if config.cost == "raw":
         return grey
+    if config.cost == "rank":
+        return rank_transform(grey)
     return locally_normalised(grey, None, config.normalise_sigma_px)
 
 

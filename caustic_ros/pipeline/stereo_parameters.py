@@ -12,7 +12,7 @@ import dataclasses
 from typing import Any
 
 from caustic_ros.core.correction import CorrectionConfig
-from caustic_ros.core.disparity import DisparityConfig
+from caustic_ros.core.disparity import MATCHING_COSTS, DisparityConfig
 from caustic_ros.core.features import DETECTORS, FeatureConfig
 from caustic_ros.core.rectification import GEOMETRIES
 from caustic_ros.core.stereo_odometry import StereoOdometryConfig
@@ -73,6 +73,9 @@ STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "else rectified; rectified; homography", choices=GEOMETRIES),
     ParameterSpec("correction_max_sources", CorrectionConfig.max_sources, "most earlier keyframes tried per keyframe",
                   1, 16),
+    ParameterSpec("disparity_cost", DisparityConfig.cost, "what the matcher compares: rank (rank transform, "
+                  "tolerant of the two keyframes' different light), normalised (divided by the local mean), raw",
+                  choices=MATCHING_COSTS),
     ParameterSpec("correlation_window_size", DisparityConfig.correlation_window_size, "SGBM block side (odd)", 1, 21),
     ParameterSpec("uniqueness_ratio", DisparityConfig.uniqueness_ratio, "per cent the best disparity's cost must "
                   "beat the second's", 0, 100),
@@ -130,7 +133,7 @@ def stereo_settings(values: dict[str, Any]) -> StereoSettings:
     disparity = DisparityConfig(correlation_window_size=checked["correlation_window_size"],
                                 uniqueness_ratio=checked["uniqueness_ratio"], speckle_size=checked["speckle_size"],
                                 speckle_range=checked["speckle_range"], disp12_max_diff=checked["disp12_max_diff"],
-                                p1=checked["P1"], p2=checked["P2"])
+                                p1=checked["P1"], p2=checked["P2"], cost=checked["disparity_cost"])
     correction = CorrectionConfig(margin_px=checked["correction_margin_px"],
                                   min_brightening=checked["correction_min_brightening"],
                                   geometry=checked["correction_geometry"],

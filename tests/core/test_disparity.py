@@ -67,3 +67,13 @@ def test_bad_inputs_are_refused() -> None:
         rectified_disparity(left, right, disparity_range=(-12.0, -6.0), left_invalid=np.zeros((3, 3), bool))
     with pytest.raises(ConfigError, match="P1 must be > 0 and below P2"):
         DisparityConfig(p1=400, p2=100)
+
+
+def test_the_rank_transform_ignores_any_monotonic_change_of_light() -> None:
+    from caustic_ros.core.disparity import rank_transform
+
+    rng = np.random.default_rng(1)
+    grey = rng.permutation(np.arange(64 * 48) % 200).reshape(48, 64).astype(np.uint8) + 20
+    brighter = (grey.astype(np.float32) * 1.1 + 5).astype(np.uint8)  # brighter, and still strictly monotonic
+    assert np.array_equal(rank_transform(grey)[3:-3, 3:-3], rank_transform(brighter)[3:-3, 3:-3])
+    assert rank_transform(np.full((10, 10), 7, np.uint8)).max() == 0
