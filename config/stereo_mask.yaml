@@ -97,9 +97,10 @@
     correction_max_sources: 3
     # left: correct the left camera's keyframes; both: both cameras' (twice the time).
     correct_cameras: left
-    # Pixels the mask is widened by for correction; a pixel is replaced only where it is this
-    # share brighter than its clean source (0 = every masked pixel that has one).
-    correction_margin_px: 2
+    # Pixels the mask is widened by for correction (0: only masked pixels ever change); a
+    # pixel is replaced only where it is this share brighter than its clean source (0 = every
+    # masked pixel that has one).
+    correction_margin_px: 0
     correction_min_brightening: 0.1
     # auto: one homography where it explains the pair (hovering, flat seabed), else rectified.
     correction_geometry: auto

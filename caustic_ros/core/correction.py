@@ -83,7 +83,10 @@ class CorrectionConfig:
         use_disparity: place pixels by the disparity (Eq. 1, 2); off copies pixels at the
             same rectified coordinates, as the paper's released code does.
         color_transfer: recolour sources to the target's statistics first (Sec. 3.2.1).
-        margin_px: the target's mask is widened by this many pixels for correction.
+        margin_px: the target's mask is widened by this many pixels for correction. 0 by
+            default: then only pixels of the caustic mask ever change. Measured on held-out
+            rendered seabeds, 2 px lower the residual caustic light from 0.22 to 0.17 but
+            change 2-3 % of the pixels the mask calls clean.
         source_margin_px: a source pixel is taken only this far from its own caustics: the
             halo around a caustic line is light the source's mask leaves out.
         min_brightening: a caustic pixel is replaced only where it is at least this share
@@ -101,7 +104,7 @@ class CorrectionConfig:
     geometry: str = "auto"
     use_disparity: bool = True
     color_transfer: bool = True
-    margin_px: int = 2
+    margin_px: int = 0
     source_margin_px: int = 1
     min_brightening: float = 0.1
     blend_sigma_px: float = 4.0

@@ -21,8 +21,9 @@ Figures per keyframe, against the caustic-free reference of the same pose:
   :data:`MIN_UNTOUCHED`).
 
 Conditions (:data:`DEFAULT_CONDITIONS`): uncorrected; the model's masks (the mask stage's
-defaults) and the true masks, each with the corrector's defaults, without its mask margin,
-without its evidence test (``min_brightening`` 0) and without both (the paper's method);
+defaults) and the true masks, each with the corrector's defaults, with the mask widened by
+:data:`MARGIN_TRIED_PX`, and with neither margin nor evidence test (``min_brightening`` 0:
+the paper's method);
 and, with the model's masks, the ablations of the paper's Fig. 7.9: uncalibrated (no
 cameras, no poses), no colour transfer, no disparity, a single source.
 
@@ -227,18 +228,22 @@ class CorrectionCondition:
         return self.config is not None
 
 
+#: The widened mask the evaluation measures beside the default: it catches more of the halo
+#: the mask misses, and touches pixels the mask calls clean.
+MARGIN_TRIED_PX = 2
+
+
 def _conditions() -> tuple[CorrectionCondition, ...]:
     default = CorrectionConfig()
-    margin0 = dataclasses.replace(default, margin_px=0)
-    evidence0 = dataclasses.replace(default, min_brightening=0.0)
+    widened = dataclasses.replace(default, margin_px=MARGIN_TRIED_PX)
     paper = dataclasses.replace(default, margin_px=0, min_brightening=0.0)
     rows = [CorrectionCondition("uncorrected", masks="", config=None)]
     for masks in (PREDICTED, TRUTH):
         rows += [CorrectionCondition(f"{masks} masks, default (margin {default.margin_px}, brightening "
                                      f"{default.min_brightening:g})", masks, default),
-                 CorrectionCondition(f"{masks} masks, margin 0", masks, margin0),
-                 CorrectionCondition(f"{masks} masks, min brightening 0", masks, evidence0),
-                 CorrectionCondition(f"{masks} masks, margin 0 + brightening 0", masks, paper)]
+                 CorrectionCondition(f"{masks} masks, margin {MARGIN_TRIED_PX}", masks, widened),
+                 CorrectionCondition(f"{masks} masks, margin 0 + brightening 0 (the paper's: every masked "
+                                     f"pixel with a clean source)", masks, paper)]
     rows += [CorrectionCondition(f"{PREDICTED} masks, uncalibrated", PREDICTED, default, calibrated=False),
              CorrectionCondition(f"{PREDICTED} masks, no colour transfer", PREDICTED,
                                  dataclasses.replace(default, color_transfer=False)),
