@@ -194,22 +194,25 @@ def test_the_feature_node_takes_masks_from_topics_and_refuses_a_pair_of_differen
         driver.send(sequence, samples[5], right_image=samples[5].right.image[:200])
         peer.spin_for(1.0)
 
-        def failed() -> int:
+        def last_error() -> str:
             for array in reversed(diagnostics):
                 for status in array.status:
                     values = {kv.key: kv.value for kv in status.values}
-                    if "pairs_failed" in values:
-                        return int(values["pairs_failed"])
-            return -1
+                    if "pairs_failed" in values and int(values["pairs_failed"]) >= 1:
+                        return values.get("last_error", "")
+            return ""
 
-        assert peer.spin_until(lambda: failed() >= 1, 10.0)
+        # By the diagnostics, not the log: the log is rate-limited, and on a loaded machine an
+        # image can overtake its camera_info, an earlier failure that would take the log line.
+        assert peer.spin_until(lambda: "differ in size" in last_error(), 10.0), last_error()
         assert len(features) == count  # nothing published for the broken pair
         driver.send(sequence, samples[6])
         assert peer.spin_until(lambda: len(features) > count, 10.0)  # and the node carries on
         assert process.poll() is None
     finally:
         stop(process)
-    assert "differ in size" in (tmp_path / "feature.log").read_text()
+    log = (tmp_path / "feature.log").read_text()
+    assert "[ERROR]" in log and "[caustic_feature_node]: features:" in log  # the failure was logged, one line
 
 
 def test_the_odometry_node_turns_feature_messages_into_odometry(peer: Any, domain_id: int, tmp_path: Path,
