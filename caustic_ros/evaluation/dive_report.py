@@ -151,10 +151,8 @@ def sample_frames(bag_path: str | Path, count: int, *, camera: str | None = None
         if not keys:
             return []
         chosen = camera or keys[0][0]
-        keys = [key for key in keys if key[0] == chosen]
-        step = max(1, len(keys) // max(1, count))
         samples = []
-        for key in keys[::step][:count]:
+        for key in _spread(keys, count, chosen):
             data, msgtype = images[key]
             image = decode_any(bag.deserialize(data, msgtype), msgtype)
             mask = decode_any(bag.deserialize(masks[key], "sensor_msgs/msg/Image"), "sensor_msgs/msg/Image")
@@ -201,11 +199,8 @@ def corrected_keyframes(bag_path: str | Path, count: int, *, camera: str | None 
         keys = sorted(key for key, found in parts.items() if {"image", "mask", "corrected", "replaced"} <= set(found))
         if not keys:
             return []
-        chosen = camera or keys[0][0]
-        keys = [key for key in keys if key[0] == chosen]
-        step = max(1, len(keys) // max(1, count))
         keyframes = []
-        for key in keys[::step][:count]:
+        for key in _spread(keys, count, camera or keys[0][0]):
             found = parts[key]
 
             def decoded(name: str) -> np.ndarray:
@@ -222,6 +217,12 @@ def corrected_keyframes(bag_path: str | Path, count: int, *, camera: str | None 
                                                corrected=decoded("corrected"), replaced=decoded("replaced"),
                                                disparity=disparity))
     return keyframes
+
+
+def _spread(keys: list[tuple[str, int]], count: int, camera: str) -> list[tuple[str, int]]:
+    """``count`` of one camera's ``(camera, stamp)`` keys, evenly spread over the sorted ones."""
+    mine = [key for key in keys if key[0] == camera]
+    return mine[::max(1, len(mine) // max(1, count))][:count]
 
 
 def _left_features(cloud: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -203,8 +203,27 @@ def shipped_model_masks(**mask_config: object) -> MaskPredictor:
     return predict
 
 
+class _InlierRatios:
+    """Inlier counts relative to the caustic-free ones, for a pair or a total (NaN when those are 0)."""
+
+    inliers: int
+    correct_inliers: int
+    caustic_free_inliers: int
+    caustic_free_correct_inliers: int
+
+    @property
+    def inlier_ratio(self) -> float:
+        """Inliers relative to the caustic-free inliers."""
+        return _ratio(self.inliers, self.caustic_free_inliers)
+
+    @property
+    def correct_inlier_ratio(self) -> float:
+        """Correct inliers relative to the caustic-free correct inliers."""
+        return _ratio(self.correct_inliers, self.caustic_free_correct_inliers)
+
+
 @dataclasses.dataclass(frozen=True)
-class MatchingRow:
+class MatchingRow(_InlierRatios):
     """One matched pair under one condition.
 
     Attributes:
@@ -227,19 +246,10 @@ class MatchingRow:
     caustic_free_inliers: int
     caustic_free_correct_inliers: int
 
-    @property
-    def inlier_ratio(self) -> float:
-        """Inliers relative to the caustic-free pair's (NaN when that had none)."""
-        return _ratio(self.inliers, self.caustic_free_inliers)
-
-    @property
-    def correct_inlier_ratio(self) -> float:
-        """Correct inliers relative to the caustic-free pair's (NaN when that had none)."""
-        return _ratio(self.correct_inliers, self.caustic_free_correct_inliers)
 
 
 @dataclasses.dataclass(frozen=True)
-class ConditionSummary:
+class ConditionSummary(_InlierRatios):
     """One condition over every pair of the experiment.
 
     Attributes:
@@ -260,15 +270,6 @@ class ConditionSummary:
     caustic_free_inliers: int
     caustic_free_correct_inliers: int
 
-    @property
-    def inlier_ratio(self) -> float:
-        """Total inliers relative to the caustic-free total (NaN when that is 0)."""
-        return _ratio(self.inliers, self.caustic_free_inliers)
-
-    @property
-    def correct_inlier_ratio(self) -> float:
-        """Total correct inliers relative to the caustic-free total (NaN when that is 0)."""
-        return _ratio(self.correct_inliers, self.caustic_free_correct_inliers)
 
 
 @dataclasses.dataclass(frozen=True)
