@@ -56,6 +56,9 @@ CORRECTOR_NODE_NAME = "caustic_corrector_node"
 ODOMETRY_NODE_NAME = "caustic_odometry_node"
 LOG_THROTTLE_S = 5.0
 QOS_REFRESH_S = 0.5
+#: How long the first frames of a camera wait for its first camera_info: a driver publishes the
+#: two together, but DDS delivers each topic on its own and the image may come first.
+FIRST_INFO_WAIT_S = 2.0
 #: Images and masks of one camera waiting for each other, by stamp.
 JOIN_DEPTH = 30
 
@@ -83,6 +86,8 @@ class _StereoNodeBase(Node):
         self.pair = pair
         self.names = {left: self.settings.left_camera, right: self.settings.right_camera}
         self.camera_models: dict[str, Any] = {}
+        self._first_info = {camera: threading.Event() for camera in self.names}
+        self._stopped_waiting: set[str] = set()
         self.stats = FrameStats()
         self._output_publishers: dict[str, Any] = {}
         self._info_inputs = [
@@ -131,6 +136,19 @@ class _StereoNodeBase(Node):
             self.camera_models[camera] = camera_model_from_camera_info(msg)
         except GeometryError as exc:
             self._reject(f"{camera}/camera_info: {exc}")
+            return
+        self._first_info[camera].set()
+
+    def _camera_model(self, camera: str) -> Any:
+        """The camera's newest calibration (None without one); called by the worker thread.
+
+        Until a camera's first camera_info, its frames wait for it, once and briefly; a driver
+        that never sends one costs each later frame no wait.
+        """
+        if camera not in self.camera_models and camera not in self._stopped_waiting:
+            if not self._first_info[camera].wait(FIRST_INFO_WAIT_S):
+                self._stopped_waiting.add(camera)
+        return self.camera_models.get(camera)
 
     def _refresh(self, inputs: Sequence[AdaptiveSubscription]) -> None:
         for subscription in inputs:
@@ -174,6 +192,8 @@ class _StereoNodeBase(Node):
 
     def destroy_node(self) -> None:
         self._stopping = True
+        for first_info in self._first_info.values():
+            first_info.set()
         if hasattr(self, "_queues"):
             self._queues.close()
         if self._worker is not None and self._worker.is_alive():
@@ -264,8 +284,8 @@ class CausticStereoNode(_StereoNodeBase):
                 return
             frame = Frame.from_header(camera, image, first.header, encoding=getattr(first, "encoding", ""))
             mask = MaskResult(mask=mask_array, probability=None, seconds=0.0)
-        if frame.camera_model is None and camera in self.camera_models:
-            frame = dataclasses.replace(frame, camera_model=self.camera_models[camera])
+        if frame.camera_model is None and (model := self._camera_model(camera)) is not None:
+            frame = dataclasses.replace(frame, camera_model=model)
         failed_before = self.runner.counts.failed[self.pair.namespace]
         done = self.runner.offer(frame, {"masks": mask})
         if self.runner.counts.failed[self.pair.namespace] > failed_before:
@@ -321,8 +341,8 @@ class CausticOdometryNode(_StereoNodeBase):
         try:
             ids, left_uv, right_uv = stereo_points_from_cloud(msg)
             result = self.stage.update(_stamp_ns(msg.header), msg.header.frame_id, ids, left_uv, right_uv,
-                                       (self.pair.left, self.camera_models.get(self.pair.left)),
-                                       (self.pair.right, self.camera_models.get(self.pair.right)))
+                                       (self.pair.left, self._camera_model(self.pair.left)),
+                                       (self.pair.right, self._camera_model(self.pair.right)))
         except GeometryError as exc:
             self._reject(str(exc))
             return

@@ -78,17 +78,24 @@ class Driver:
         return all(p.get_subscription_count() >= 1 for p in [*self.images.values(), *self.infos.values(),
                                                              *self.masks.values()])
 
-    def send(self, sequence: Any, sample: Any, *, right_image: np.ndarray | None = None) -> int:
+    def send(self, sequence: Any, sample: Any, *, right_image: np.ndarray | None = None,
+             with_info: bool = True) -> int:
         stamp_ns = 1_700_000_000_000_000_000 + int(round(sample.stamp_s * 1e9))
-        for camera, frame, model in ((LEFT, sample.left, sequence.left_camera),
-                                     (RIGHT, sample.right, sequence.right_camera)):
+        if with_info:
+            self.send_info(sequence, sample)
+        for camera, frame in ((LEFT, sample.left), (RIGHT, sample.right)):
             frame_id = camera.strip("/").replace("/", "_") + "_optical"
-            self.infos[camera].publish(info_message(model, stamp_ns, frame_id))
             image = right_image if camera == RIGHT and right_image is not None else frame.image
             self.images[camera].publish(image_message(image, "bgr8", stamp_ns, frame_id))
             if self.masks:
                 self.masks[camera].publish(image_message(frame.mask, "mono8", stamp_ns, frame_id))
         return stamp_ns
+
+    def send_info(self, sequence: Any, sample: Any) -> None:
+        stamp_ns = 1_700_000_000_000_000_000 + int(round(sample.stamp_s * 1e9))
+        for camera, model in ((LEFT, sequence.left_camera), (RIGHT, sequence.right_camera)):
+            frame_id = camera.strip("/").replace("/", "_") + "_optical"
+            self.infos[camera].publish(info_message(model, stamp_ns, frame_id))
 
 
 def start(command: list[str], domain_id: int, log: Path) -> subprocess.Popen:
@@ -213,6 +220,31 @@ def test_the_feature_node_takes_masks_from_topics_and_refuses_a_pair_of_differen
         stop(process)
     log = (tmp_path / "feature.log").read_text()
     assert "[ERROR]" in log and "[caustic_feature_node]: features:" in log  # the failure was logged, one line
+
+
+def test_frames_that_overtake_the_first_camera_info_wait_for_it(peer: Any, domain_id: int, tmp_path: Path,
+                                                                rendered_dive: Any) -> None:
+    from sensor_msgs.msg import PointCloud
+
+    sequence, samples = rendered_dive
+    process = start(FEATURE_NODE, domain_id, tmp_path / "feature.log")
+    features: list[Any] = []
+    peer.node.create_subscription(PointCloud, "/stereo/features", features.append, reliable_qos(10))
+    try:
+        driver = Driver(peer, masks=True)
+        assert peer.spin_until(lambda: driver.connected() or process.poll() is not None, 40.0), \
+            (tmp_path / "feature.log").read_text()
+        peer.spin_for(1.0)
+        stamp = driver.send(sequence, samples[0], with_info=False)
+        peer.spin_for(0.5)
+        assert not features  # no calibration yet: the pair waits
+        driver.send_info(sequence, samples[0])
+        assert peer.spin_until(lambda: len(features) >= 1, 10.0), (tmp_path / "feature.log").read_text()
+        first = features[0].header.stamp
+        assert first.sec * 1_000_000_000 + first.nanosec == stamp
+    finally:
+        stop(process)
+    assert "[ERROR]" not in (tmp_path / "feature.log").read_text()
 
 
 def test_the_odometry_node_turns_feature_messages_into_odometry(peer: Any, domain_id: int, tmp_path: Path,
