@@ -139,11 +139,14 @@ def run(args: argparse.Namespace) -> int:
                              f"their temporal references, registered with {first_pass.path.name} "
                              f"({', '.join(families)})")
         else:
+            light_field = info.output == "log_gain"
             training_images = render_synthetic_images(families, args.synthetic_frames, size=size, seed=args.seed,
-                                                      progress=_progress)
+                                                      light_field=light_field, progress=_progress)
             validation_images.extend(render_synthetic_images(families, val_count, size=size,
-                                                             seed=args.seed + 10_007, frames_per_scene=1))
-            described.append(f"{args.synthetic_frames} synthetic {size[0]}x{size[1]} frames ({', '.join(families)})")
+                                                             seed=args.seed + 10_007, frames_per_scene=1,
+                                                             light_field=light_field))
+            described.append(f"{args.synthetic_frames} synthetic {size[0]}x{size[1]} frames ({', '.join(families)})"
+                             + (", widened world, gain fields and physical masks" if light_field else ""))
         synthetic_families = tuple(families)
     if pool is not None:
         pool.extra = tuple(training_images)

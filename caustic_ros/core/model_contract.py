@@ -17,7 +17,10 @@ Output
     The first output, float32, either ``(N, 1, H, W)`` caustic probability in 0..1
     (``output = probability``), ``(N, 1, H, W)`` caustic logit (``output = logit``), or
     ``(N, 2, H, W)`` logits of (non-caustic, caustic) (``output = logits2``, what the
-    torchvision segmentation models of the paper produce).
+    torchvision segmentation models of the paper produce), or ``(N, 1, H, W)`` natural log
+    of the caustic gain of the light, ``G = E / E_calm`` (``output = log_gain``, the
+    light-field models, :mod:`caustic_ros.core.light_field`): the mask is
+    ``G >= 1 + gain_threshold``, chosen at run time.
 
 The values live in the ONNX file's ``metadata_props`` under the keys below, so a model
 carries its own contract; a model without them gets the defaults.
@@ -32,7 +35,7 @@ from caustic_ros.errors import ModelError
 METADATA_PREFIX = "caustic_ros."
 #: The one kind of temporal reference a video model can declare.
 REFERENCE_KIND = "luma_darkest"
-OUTPUT_KINDS = ("probability", "logit", "logits2")
+OUTPUT_KINDS = ("probability", "logit", "logits2", "log_gain")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from caustic_ros.core.image_format import to_bgr8
+from caustic_ros.core.light_field import GAIN_THRESHOLD, gain_confidence
 from caustic_ros.core.model_contract import ModelContract
 from caustic_ros.errors import ConfigError, ModelError
 
@@ -196,6 +197,8 @@ class OnnxSegmenter:
         self.inference_scale = inference_scale
         self.inference_long_side = inference_long_side
         contract = self.contract
+        #: A light-field model's mask threshold: caustic where the gain is at least 1 + this.
+        self.gain_threshold = GAIN_THRESHOLD
         self._mean = np.asarray(contract.mean, np.float32).reshape(1, 3, 1, 1)
         self._inv_std = (1.0 / np.asarray(contract.std, np.float32)).reshape(1, 3, 1, 1)
 
@@ -220,6 +223,22 @@ class OnnxSegmenter:
             prob = cv2.resize(prob, (width, height), interpolation=cv2.INTER_LINEAR)
         return prob
 
+    def log_gain(self, image: np.ndarray) -> np.ndarray:
+        """A light-field model's log caustic gain at the image's own size (``(H, W) float32``).
+
+        Raises:
+            ModelError: the model predicts no gain.
+        """
+        if not self.predicts_gain:
+            msg = f"model {self.path.name} predicts a mask, not the caustic gain (output {self.contract.output})"
+            raise ModelError(msg)
+        bgr = to_bgr8(image)
+        height, width = bgr.shape[:2]
+        plane = self.working_output(self.to_working_size(bgr))
+        if plane.shape != (height, width):
+            plane = cv2.resize(plane, (width, height), interpolation=cv2.INTER_LINEAR)
+        return plane
+
     def to_working_size(self, bgr: np.ndarray) -> np.ndarray:
         """A BGR image resized to :meth:`working_size` (the same array when no resizing is needed)."""
         height, width = bgr.shape[:2]
@@ -231,12 +250,26 @@ class OnnxSegmenter:
         shrinking = size[0] * size[1] < width * height
         return cv2.resize(bgr, size, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
 
+    @property
+    def predicts_gain(self) -> bool:
+        """A light-field model: it predicts the caustic gain, and the mask follows from it."""
+        return self.contract.output == "log_gain"
+
     def working_probability(self, bgr: np.ndarray, reference: np.ndarray | None = None, *,
                             full_frame: bool = False) -> np.ndarray:
         """Probability of an image already at the working size (see :meth:`probability`).
 
         ``full_frame`` runs one pass even where the segmenter is set to the sliding window.
+        A light-field model's probability is the mask confidence at :attr:`gain_threshold`
+        (:func:`~caustic_ros.core.light_field.gain_confidence`).
         """
+        plane = self.working_output(bgr, reference, full_frame=full_frame)
+        return gain_confidence(plane, self.gain_threshold) if self.predicts_gain else plane
+
+    def working_output(self, bgr: np.ndarray, reference: np.ndarray | None = None, *,
+                       full_frame: bool = False) -> np.ndarray:
+        """What the model says of an image at the working size: the caustic probability, or a
+        light-field model's log gain (:attr:`predicts_gain`)."""
         if self.takes_reference:
             height, width = bgr.shape[:2]
             if reference is None:
@@ -278,7 +311,8 @@ class OnnxSegmenter:
         return np.ascontiguousarray(tensor)
 
     def _run(self, tensor: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
-        """``(N, 3, H, W)`` float32 (and the ``(N, 1, H, W)`` reference) -> ``(N, H, W)`` float32 probability."""
+        """``(N, 3, H, W)`` float32 (and the ``(N, 1, H, W)`` reference) -> ``(N, H, W)`` float32
+        probability (log gain for a light-field model)."""
         height, width = tensor.shape[2:]
         multiple = self.contract.size_multiple
         pad_h, pad_w = (-height) % multiple, (-width) % multiple
@@ -306,7 +340,7 @@ class OnnxSegmenter:
             prob = _sigmoid(out[:, 1] - out[:, 0])
         elif kind == "logit":
             prob = _sigmoid(out[:, 0])
-        else:
+        else:  # probability, or a light-field model's log gain
             prob = out[:, 0]
         return prob[:, :height, :width].astype(np.float32, copy=False)
 

@@ -62,13 +62,16 @@ class LabelledImage:
 
     ``bright`` is an optional ``(H, W) bool`` plane of bright non-caustic objects (white
     stones, shells, targets) outside the caustics, which training weighs more; only the
-    synthetic world knows it, real datasets leave it ``None``.
+    synthetic world knows it, real datasets leave it ``None``. ``gain`` is the optional
+    ``(H, W) float32`` caustic gain of the light (1 = calm), which the light-field networks
+    learn; likewise only the synthetic world knows it.
     """
 
     image: np.ndarray
     mask: np.ndarray
     sample: CausticSample
     bright: np.ndarray | None = None
+    gain: np.ndarray | None = None
 
 
 def dataset_splits(root: str | os.PathLike[str]) -> tuple[str, ...]:

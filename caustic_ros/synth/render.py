@@ -29,6 +29,8 @@ from caustic_ros.synth.seabed import Seabed, SeabedSpec, build_seabed
 from caustic_ros.synth.waves import surface_at
 
 _GAMMA = 1.0 / 2.2
+#: Water path of a ray that meets no seabed (above the horizon): long enough to leave only veiling light.
+_OPEN_WATER_PATH_M = 1000.0
 _RAYCAST_ITERATIONS = 6
 
 
@@ -47,6 +49,10 @@ class SynthFrame:
         bright_object_mask: ``(H, W) bool``, True on white stones, shells and targets.
         irradiance: ``(H, W) float32`` green-channel seabed irradiance relative to a calm
             surface (1 = no caustic effect), the physical quantity behind the mask.
+        gain: ``(H, W) float32`` the caustic gain of the light the camera sees: linear
+            luminance of the frame over that of the calm frame, before noise (1 = calm; sky
+            light, shade and the water column between seabed and camera dilute the sun's
+            ``irradiance``), the field :mod:`caustic_ros.core.light_field` divides out.
         family: scene family.
         time_s: wave time of the frame.
     """
@@ -60,6 +66,7 @@ class SynthFrame:
     camera: PinholeCamera
     bright_object_mask: np.ndarray
     irradiance: np.ndarray
+    gain: np.ndarray
     family: str
     time_s: float
 
@@ -169,7 +176,28 @@ def _cast_rays(seabed: Seabed, rays_world: np.ndarray, centre: np.ndarray) -> _S
     x = centre[0] + t * ray_x
     y = centre[1] + t * ray_y
     z = centre[2] + t * rays_world[..., 2]
-    return _SeabedHits(x=x, y=y, z=z, depth_along_axis=t, path_length=t * np.linalg.norm(rays_world, axis=-1))
+    # Rays at or above the horizon meet no seabed: an endless water path, all veiling light.
+    path_length = np.where(rays_world[..., 2] > -0.05, np.float32(_OPEN_WATER_PATH_M),
+                           t * np.linalg.norm(rays_world, axis=-1)).astype(np.float32)
+    return _SeabedHits(x=x, y=y, z=z, depth_along_axis=t, path_length=path_length)
+
+
+@lru_cache(maxsize=8)
+def _shade_texture(seed: int, size_m: float, texel_m: float) -> np.ndarray:
+    """Sun and shade patches on the seabed, 0 (full shade) .. 1 (full sun), tiling ``size_m``.
+
+    Smooth blobs a few decimetres to metres wide with soft edges: the shadows of a hull,
+    kelp, a pier or a ledge that the caustic light cannot reach, and the sunlit sand between.
+    """
+    rng = np.random.default_rng([seed, 0x5ADE])
+    texels = max(16, int(round(size_m / texel_m)))
+    cells = int(rng.integers(3, 9))
+    noise = rng.standard_normal((cells, cells)).astype(np.float32)
+    tiled = np.tile(noise, (3, 3))
+    big = cv2.resize(tiled, (3 * texels, 3 * texels), interpolation=cv2.INTER_CUBIC)[texels:2 * texels, texels:2 * texels]
+    level = float(rng.uniform(-0.6, 0.6))
+    softness = float(rng.uniform(0.08, 0.4))
+    return (1.0 / (1.0 + np.exp(-(big - level) / softness))).astype(np.float32)
 
 
 def _vignette(camera: PinholeCamera, strength: float) -> np.ndarray:
@@ -203,7 +231,8 @@ def _jpeg_round_trip(image: np.ndarray, quality: int) -> np.ndarray:
 
 
 def render_frame(config: SceneConfig, *, time_s: float, camera: PinholeCamera, pose: np.ndarray | None = None,
-                 seed: int = 0, calm_surface: bool = False, jpeg_quality: int | None = None) -> SynthFrame:
+                 seed: int = 0, calm_surface: bool = False, jpeg_quality: int | None = None,
+                 shade_seed: int | None = None) -> SynthFrame:
     """Render one frame of ``config`` seen by ``camera`` at ``pose`` and wave time ``time_s``.
 
     Args:
@@ -215,6 +244,8 @@ def render_frame(config: SceneConfig, *, time_s: float, camera: PinholeCamera, p
         calm_surface: render the image under a calm surface too (no caustics at all).
         jpeg_quality: if given, both image and reference go through JPEG at this quality
             before the mask is made (as camera JPEGs would).
+        shade_seed: if given, patches of shade (no direct sun, so no caustics either) lie on
+            the seabed, the same for every frame of the scene with this seed.
 
     Returns:
         The frame with image, reference, mask, depth, pose, intrinsics and labels.
@@ -243,6 +274,9 @@ def render_frame(config: SceneConfig, *, time_s: float, camera: PinholeCamera, p
     field = cached_caustic_field(config, float(time_s))
     to_sun = -field.underwater_sun.astype(np.float32)
     cos_sun = np.maximum(normal @ to_sun, 0.0) / to_sun[2]
+    if shade_seed is not None:
+        shade = _shade_texture(int(shade_seed), float(config.seabed.size_m), float(seabed.texel_m))
+        cos_sun = cos_sun * _sample(shade, u, v)
     sky = config.water.ambient_fraction * (0.5 + 0.5 * normal[..., 2])
     attenuation = np.asarray(config.water.attenuation_bgr, np.float32)
     depth_3 = local_depth[..., None]
@@ -267,6 +301,8 @@ def render_frame(config: SceneConfig, *, time_s: float, camera: PinholeCamera, p
     else:
         irradiance = field.sample(hits.x, hits.y, local_depth)
     image_linear = radiance(irradiance)
+    luma = np.asarray([0.114, 0.587, 0.299], np.float32)
+    gain = (image_linear @ luma) / np.maximum(reference_linear @ luma, np.float32(1e-9))
     rng = np.random.default_rng([seed, config.seed, int(round(time_s * 1e6)) % (2**32)])
     image = _to_uint8(image_linear * exposure, rng, config.sensor.read_noise, config.sensor.shot_noise)
     reference = _to_uint8(reference_linear * exposure, rng, config.sensor.read_noise, config.sensor.shot_noise)
@@ -276,4 +312,5 @@ def render_frame(config: SceneConfig, *, time_s: float, camera: PinholeCamera, p
     truth = caustic_ground_truth(image, reference)
     return SynthFrame(image=image, reference=reference, mask=truth.mask, depth=hits.depth_along_axis.astype(np.float32),
                       pose=pose, K=camera.K, camera=camera, bright_object_mask=bright,
-                      irradiance=irradiance[..., 1].astype(np.float32), family=config.family, time_s=float(time_s))
+                      irradiance=irradiance[..., 1].astype(np.float32), gain=gain.astype(np.float32),
+                      family=config.family, time_s=float(time_s))

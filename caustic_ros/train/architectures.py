@@ -7,6 +7,7 @@ luminance) to logits of the same height and width:
 * ``(N, 1, H, W)`` caustic logit for the project's own networks (``causticnet``,
   ``unet``, ``segnet``); the exported ONNX adds the sigmoid and declares
   ``output = probability``.
+* ``(N, 1, H, W)`` log caustic gain for ``causticnet_gain``, exported as ``output = log_gain``.
 * ``(N, 2, H, W)`` (non-caustic, caustic) logits for the torchvision FCN/DeepLabV3
   models of the paper; exported as ``output = logits2``.
 
@@ -17,11 +18,13 @@ luminance) to logits of the same height and width:
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from caustic_ros.core.light_field import GAIN_LOGIT_SCALE, GAIN_THRESHOLD
 from caustic_ros.core.model_contract import REFERENCE_KIND, ModelContract
 from caustic_ros.errors import ConfigError
 
@@ -29,6 +32,7 @@ from caustic_ros.errors import ConfigError
 ARCHITECTURES = (
     "causticnet",
     "causticnet_video",
+    "causticnet_gain",
     "unet",
     "segnet",
     "fcn_resnet50",
@@ -70,6 +74,9 @@ class ArchitectureInfo:
 _INFO = {
     "causticnet": ArchitectureInfo("causticnet", "probability", 1, False),
     "causticnet_video": ArchitectureInfo("causticnet_video", "probability", 1, False, reference=True),
+    # Padded to a multiple of its coarsest stride: an odd-sized input made the stride-2
+    # stages sample the last row and column unevenly, a line along the border of the mask.
+    "causticnet_gain": ArchitectureInfo("causticnet_gain", "log_gain", 8, False),
     "unet": ArchitectureInfo("unet", "probability", 16, True),
     "segnet": ArchitectureInfo("segnet", "probability", 32, True),
     "fcn_resnet50": ArchitectureInfo("fcn_resnet50", "logits2", 1, True),
@@ -103,6 +110,8 @@ def build_model(name: str = DEFAULT_ARCHITECTURE) -> nn.Module:
         return CausticNet()
     if name == "causticnet_video":
         return CausticNet(in_channels=4)
+    if name == "causticnet_gain":
+        return CausticNet()
     if name == "unet":
         return UNet()
     if name == "segnet":
@@ -110,8 +119,11 @@ def build_model(name: str = DEFAULT_ARCHITECTURE) -> nn.Module:
     return _TorchvisionSegmentation(name)
 
 
-def caustic_logit(output: torch.Tensor) -> torch.Tensor:
-    """``(N, 1 or 2, H, W)`` network output -> ``(N, 1, H, W)`` caustic logit."""
+def caustic_logit(output: torch.Tensor, kind: str = "probability") -> torch.Tensor:
+    """``(N, 1 or 2, H, W)`` network output of contract output ``kind`` -> ``(N, 1, H, W)``
+    caustic logit (for ``log_gain``: that of the mask at the default gain threshold)."""
+    if kind == "log_gain":
+        return (output - math.log1p(GAIN_THRESHOLD)) / GAIN_LOGIT_SCALE
     if output.shape[1] == 2:
         return output[:, 1:2] - output[:, 0:1]
     return output

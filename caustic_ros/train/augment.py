@@ -57,8 +57,9 @@ def augmented_patch(image: np.ndarray, mask: np.ndarray, size: int, rng: np.rand
     Args:
         image: ``(H, W, 3) uint8`` BGR, or ``(H, W, 6)``: a BGR frame and its BGR temporal
             reference, which get the same camera and water (one random draw for both).
-        mask: ``(H, W) bool``, True = caustic, or ``(H, W, K) bool`` label planes that
-            all get the image's geometric transform.
+        mask: ``(H, W) bool``, True = caustic, or ``(H, W, K)`` label planes that all get
+            the image's geometric transform (bool planes stay bool; float32 planes, such
+            as masks stacked with a gain field, are resampled without thresholding).
         size: side of the patch in pixels.
         rng: random source (the only one used, so a seeded generator repeats the patch).
         config: what to vary.
@@ -136,7 +137,8 @@ def _scaled_crop(image: np.ndarray, mask: np.ndarray, size: int, rng: np.random.
         patch = _resize(patch, (size, size), interpolation)
         # Area-averaged coverage >= 0.5 keeps thin lines about as wide as they are.
         coverage = cv2.resize(patch_mask.astype(np.float32), (size, size), interpolation=interpolation)
-        patch_mask = coverage >= 0.5
+        # Float planes (a gain field) are resampled as they are.
+        patch_mask = coverage >= 0.5 if patch_mask.dtype == bool else coverage
     return np.ascontiguousarray(patch), np.ascontiguousarray(patch_mask)
 
 

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import torch
 
+from caustic_ros.core.light_field import GAIN_THRESHOLD
 from caustic_ros.core.segmentation import Segmenter
 from caustic_ros.core.temporal import TemporalConfig, TemporalReference
 from caustic_ros.datasets.errors import DatasetError
@@ -26,6 +27,7 @@ from caustic_ros.train.augment import AugmentConfig, augmented_patch
 
 if TYPE_CHECKING:
     from caustic_ros.synth.render import SynthFrame
+    from caustic_ros.synth.scene import SceneConfig
 
 #: Path of in-memory synthetic samples, which have no file.
 _NO_PATH = Path()
@@ -120,16 +122,19 @@ class PatchBatch:
     reference's luminance for the video model) and ``masks`` ``(B, 1, S, S) float32`` 0/1.
 
     ``bright`` is ``(B, 1, S, S) float32`` 0/1, the bright non-caustic object pixels (all
-    zero where the source images do not know them).
+    zero where the source images do not know them). ``gain`` is ``(B, 1, S, S) float32``,
+    the caustic gain of the light (NaN where the source images do not know it), or None.
     """
 
     images: torch.Tensor
     masks: torch.Tensor
     bright: torch.Tensor | None = None
+    gain: torch.Tensor | None = None
 
 
 def to_tensor_batch(patches: Sequence[np.ndarray], masks: Sequence[np.ndarray],
-                    bright: Sequence[np.ndarray] | None = None) -> PatchBatch:
+                    bright: Sequence[np.ndarray] | None = None,
+                    gain: Sequence[np.ndarray] | None = None) -> PatchBatch:
     """BGR uint8 patches and bool masks -> the contract's input layout (RGB / 255).
 
     Six-channel patches (frame and colour temporal reference, see
@@ -145,12 +150,22 @@ def to_tensor_batch(patches: Sequence[np.ndarray], masks: Sequence[np.ndarray],
     images = torch.from_numpy(np.ascontiguousarray(stacked.transpose(0, 3, 1, 2))).float().div_(255.0)
     labels = torch.from_numpy(np.stack(masks).astype(np.float32))[:, None]
     bright_labels = None if bright is None else torch.from_numpy(np.stack(bright).astype(np.float32))[:, None]
-    return PatchBatch(images=images, masks=labels, bright=bright_labels)
+    gains = None if gain is None else torch.from_numpy(np.stack(gain).astype(np.float32))[:, None]
+    return PatchBatch(images=images, masks=labels, bright=bright_labels, gain=gains)
+
+
+def _label_planes(labelled: LabelledImage) -> np.ndarray:
+    """Mask, bright objects and gain (NaN where unknown) as one ``(H, W, 3) float32`` stack."""
+    bright = labelled.bright if labelled.bright is not None else np.zeros_like(labelled.mask)
+    gain = labelled.gain if labelled.gain is not None else np.full(labelled.mask.shape, np.nan, np.float32)
+    return np.dstack([labelled.mask.astype(np.float32), bright.astype(np.float32), gain.astype(np.float32)])
 
 
 def random_batch(images: Sequence[LabelledImage], *, batch_size: int, patch_size: int,
                  rng: np.random.Generator, augment: AugmentConfig) -> PatchBatch:
     """``batch_size`` augmented random patches, each from a uniformly chosen image."""
+    if any(labelled.gain is not None for labelled in images):
+        return _random_gain_batch(images, batch_size=batch_size, patch_size=patch_size, rng=rng, augment=augment)
     patches, masks, bright = [], [], []
     for index in rng.integers(0, len(images), size=batch_size):
         labelled = images[int(index)]
@@ -168,33 +183,54 @@ def random_batch(images: Sequence[LabelledImage], *, batch_size: int, patch_size
     return to_tensor_batch(patches, masks, bright)
 
 
+def _random_gain_batch(images: Sequence[LabelledImage], *, batch_size: int, patch_size: int,
+                       rng: np.random.Generator, augment: AugmentConfig) -> PatchBatch:
+    """:func:`random_batch` for images that know their gain field: the three label planes
+    share one geometric transform."""
+    patches, masks, bright, gain = [], [], [], []
+    for index in rng.integers(0, len(images), size=batch_size):
+        patch, planes = augmented_patch(images[int(index)].image, _label_planes(images[int(index)]), patch_size,
+                                        rng, augment)
+        patches.append(patch)
+        masks.append(planes[..., 0] >= 0.5)
+        bright.append(planes[..., 1] >= 0.5)
+        gain.append(planes[..., 2])
+    return to_tensor_batch(patches, masks, bright, gain)
+
+
 def validation_batches(images: Sequence[LabelledImage], *, patch_size: int, max_patches: int,
                        batch_size: int, seed: int) -> list[PatchBatch]:
     """Fixed validation patches: the sliding window with stride = patch size, a seeded subset.
 
     Images smaller than a patch are enlarged to fit.
     """
-    patches, masks, bright = [], [], []
+    with_gain = any(labelled.gain is not None for labelled in images)
+    patches, masks, bright, gain = [], [], [], []
     for labelled in images:
         image, mask = labelled.image, labelled.mask
         objects = labelled.bright if labelled.bright is not None else np.zeros_like(mask)
+        field = labelled.gain if labelled.gain is not None else np.full(mask.shape, np.nan, np.float32)
         if min(mask.shape) < patch_size:
             scale = patch_size / min(mask.shape)
             size = (max(patch_size, round(mask.shape[1] * scale)), max(patch_size, round(mask.shape[0] * scale)))
             image = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
             mask = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
             objects = cv2.resize(objects.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+            field = cv2.resize(field.astype(np.float32), size, interpolation=cv2.INTER_LINEAR)
         for corner in sliding_window_corners(0, *mask.shape, size=patch_size, stride=patch_size):
             window = (slice(corner.y, corner.y + patch_size), slice(corner.x, corner.x + patch_size))
             patches.append(image[window])
             masks.append(mask[window])
             bright.append(objects[window])
+            gain.append(field[window])
     if len(patches) > max_patches:
         keep = np.sort(np.random.default_rng([seed, 0x7A1]).permutation(len(patches))[:max_patches])
         patches = [patches[i] for i in keep]
         masks = [masks[i] for i in keep]
         bright = [bright[i] for i in keep]
-    return [to_tensor_batch(patches[i:i + batch_size], masks[i:i + batch_size], bright[i:i + batch_size])
+        gain = [gain[i] for i in keep]
+    return [to_tensor_batch(patches[i:i + batch_size], masks[i:i + batch_size], bright[i:i + batch_size],
+                            gain[i:i + batch_size] if with_gain else None)
             for i in range(0, len(patches), batch_size)]
 
 
@@ -209,13 +245,17 @@ def weighted_bright_objects(frame: SynthFrame) -> np.ndarray:
 
 
 def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[int, int], seed: int,
-                            frames_per_scene: int = 3,
+                            frames_per_scene: int = 3, light_field: bool = False,
                             progress: Callable[[int, int], None] | None = None) -> list[LabelledImage]:
     """Render ``count`` labelled frames of the synthetic world in memory, families in turn.
 
     Each scene gives ``frames_per_scene`` frames at other wave times, positions and
     headings; the camera's field of view varies from 50 to 95 degrees and the frames go
     through JPEG as camera files do, before the ground truth is made.
+
+    With ``light_field`` the frames carry their gain field and the physical mask (gain at
+    least :data:`~caustic_ros.core.light_field.GAIN_THRESHOLD` above calm) instead of the
+    paper's label, and the world is widened towards real water (:func:`widened_scene`).
 
     Args:
         families: scene families (:data:`caustic_ros.synth.seabed.SCENE_FAMILIES`).
@@ -238,21 +278,54 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
     for index in range(count):
         family = families[(index // frames_per_scene) % len(families)]
         if index % frames_per_scene == 0:
-            config = sample_scene_config(family, rng)
+            config, shade_seed = sample_scene_config(family, rng), None
+            if light_field:
+                config, shade_seed = widened_scene(config, rng)
         assert config is not None
         camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(50.0, 95.0)))
         pose = nominal_pose(config, x_m=float(rng.uniform(0, config.seabed.size_m)),
                             y_m=float(rng.uniform(0, config.seabed.size_m)),
                             heading_rad=float(rng.uniform(0, 2 * np.pi)))
         frame = render_frame(config, time_s=float(rng.uniform(0.0, 600.0)), camera=camera, pose=pose,
-                             seed=seed * 100003 + index, jpeg_quality=int(rng.integers(70, 96)))
+                             seed=seed * 100003 + index, jpeg_quality=int(rng.integers(70, 96)),
+                             shade_seed=shade_seed)
         sample = CausticSample(sample_id=f"synth_{index:05d}", split="synthetic", image_path=_NO_PATH,
                                mask_path=_NO_PATH, family=family)
-        images.append(LabelledImage(image=frame.image, mask=frame.mask > 0, sample=sample,
-                                    bright=weighted_bright_objects(frame)))
+        if light_field:
+            physical = frame.gain >= np.float32(1.0 + GAIN_THRESHOLD)
+            images.append(LabelledImage(image=frame.image, mask=physical, sample=sample,
+                                        bright=frame.bright_object_mask & ~physical, gain=frame.gain))
+        else:
+            images.append(LabelledImage(image=frame.image, mask=frame.mask > 0, sample=sample,
+                                        bright=weighted_bright_objects(frame)))
         if progress:
             progress(index + 1, count)
     return images
+
+
+def widened_scene(config: SceneConfig, rng: np.random.Generator) -> tuple[SceneConfig, int | None]:
+    """``config`` moved towards what real dive footage shows, and a shade seed (or None).
+
+    One draw each, per scene: a third of the scenes are seen obliquely (30-65 degrees from
+    nadir, the water column and its veiling light in the upper frame); a quarter lie in
+    deeper water (3-6 m: softer, fainter caustics); a quarter are over-exposed (caustic
+    cores clip); vignetting spans 0.05-0.6; and half have patches of shade on the seabed
+    (no direct sun there, so no caustics, next to sunlit sand).
+    """
+    replace: dict[str, object] = {}
+    if rng.random() < 1.0 / 3.0:
+        replace["camera_tilt_deg"] = float(rng.uniform(30.0, 65.0))
+    if rng.random() < 0.25:
+        deeper = float(rng.uniform(3.0, 6.0))
+        replace["water_depth_m"] = deeper
+        replace["camera_altitude_m"] = float(min(config.camera_altitude_m * deeper / config.water_depth_m,
+                                                 deeper - 0.3))
+    sensor = dataclasses.replace(config.sensor, vignetting=float(rng.uniform(0.05, 0.6)))
+    if rng.random() < 0.25:
+        sensor = dataclasses.replace(sensor, exposure_target=float(rng.uniform(0.55, 0.75)))
+    replace["sensor"] = sensor
+    shade_seed = int(rng.integers(2**31)) if rng.random() < 0.5 else None
+    return dataclasses.replace(config, **replace), shade_seed
 
 
 def render_synthetic_sequences(families: Sequence[str], count: int, *, size: tuple[int, int], seed: int,

@@ -38,7 +38,7 @@ class _ContractOutput(nn.Module):
 
     def forward(self, image: torch.Tensor, reference: torch.Tensor | None = None) -> torch.Tensor:
         logits = self.model(image if reference is None else torch.cat([image, reference], dim=1))
-        if self.output == "logits2":
+        if self.output in ("logits2", "log_gain"):
             return logits
         if self.two_class:
             logits = logits[:, 1:2] - logits[:, 0:1]

@@ -20,7 +20,8 @@ import torch.nn.functional as F
 
 from caustic_ros.datasets.rcaustic import LabelledImage
 from caustic_ros.errors import ConfigError
-from caustic_ros.train.architectures import build_model, caustic_logit
+from caustic_ros.core.light_field import GAIN_RANGE
+from caustic_ros.train.architectures import architecture_info, build_model, caustic_logit
 from caustic_ros.train.augment import AugmentConfig
 from caustic_ros.train.data import ImagePool, PatchBatch, random_batch, validation_batches
 
@@ -133,16 +134,37 @@ def _device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def light_field_loss(output: torch.Tensor, target: torch.Tensor, gain: torch.Tensor | None, dice_weight: float,
+                     pixel_weight: torch.Tensor | None = None, gain_weight: float = 1.0) -> torch.Tensor:
+    """The loss of a light-field network (``(N, 1, H, W)`` log gain).
+
+    The mask at the default threshold learns as a segmentation does (BCE plus Dice on the
+    logit of :func:`caustic_logit`), so the decision boundary gets the same attention; the
+    field itself adds a pixel-weighted L1 on the log gain where the images know it (NaN
+    elsewhere, e.g. real photographs with masks only).
+    """
+    loss = segmentation_loss(output, target, dice_weight, pixel_weight, kind="log_gain")
+    if gain is not None:
+        known = torch.isfinite(gain)
+        if bool(known.any()):
+            low, high = GAIN_RANGE
+            truth = torch.log(torch.where(known, gain, torch.ones_like(gain)).clamp(low, high))
+            weight = known.float() if pixel_weight is None else known.float() * pixel_weight
+            loss = loss + gain_weight * ((output - truth).abs() * weight).sum() / weight.sum().clamp_min(1.0)
+    return loss
+
+
 def segmentation_loss(output: torch.Tensor, target: torch.Tensor, dice_weight: float,
-                      pixel_weight: torch.Tensor | None = None) -> torch.Tensor:
+                      pixel_weight: torch.Tensor | None = None, *, kind: str = "probability") -> torch.Tensor:
     """BCE on the caustic logit (= 2-class cross-entropy) plus ``dice_weight`` x soft Dice loss.
 
     Args:
         output: ``(N, 1 or 2, H, W)`` network output.
         target: ``(N, 1, H, W)`` float 0/1.
         pixel_weight: optional ``(N, 1, H, W)`` BCE weight per pixel.
+        kind: the architecture's contract output (``log_gain`` reads the output as a field).
     """
-    logit = caustic_logit(output)
+    logit = caustic_logit(output, kind)
     loss = F.binary_cross_entropy_with_logits(logit, target, weight=pixel_weight)
     if dice_weight > 0:
         probability = torch.sigmoid(logit)
@@ -153,8 +175,9 @@ def segmentation_loss(output: torch.Tensor, target: torch.Tensor, dice_weight: f
 
 
 def evaluate(model: torch.nn.Module, batches: Sequence[PatchBatch], device: torch.device,
-             dice_weight: float = 0.0) -> ValidationMetrics:
-    """Loss, accuracy and F1 of ``model`` on fixed batches (model left in eval mode)."""
+             dice_weight: float = 0.0, kind: str = "probability") -> ValidationMetrics:
+    """Loss, accuracy and F1 of ``model`` on fixed batches (model left in eval mode); ``kind``
+    is the architecture's contract output."""
     model.eval()
     tp = fp = fn = tn = 0
     bright_flagged = bright_total = 0
@@ -163,9 +186,9 @@ def evaluate(model: torch.nn.Module, batches: Sequence[PatchBatch], device: torc
         for batch in batches:
             images, masks = batch.images.to(device), batch.masks.to(device)
             output = model(images)
-            loss_sum += float(segmentation_loss(output, masks, dice_weight)) * len(images)
+            loss_sum += float(_loss(output, batch, masks, dice_weight, None, kind)) * len(images)
             count += len(images)
-            predicted = caustic_logit(output) >= 0
+            predicted = caustic_logit(output, kind) >= 0
             truth = masks > 0.5
             tp += int((predicted & truth).sum())
             fp += int((predicted & ~truth).sum())
@@ -186,6 +209,14 @@ def evaluate(model: torch.nn.Module, batches: Sequence[PatchBatch], device: torc
         recall=recall,
         bright_false_positive=bright_flagged / bright_total if bright_total else float("nan"),
     )
+
+
+def _loss(output: torch.Tensor, batch: PatchBatch, masks: torch.Tensor, dice_weight: float,
+          pixel_weight: torch.Tensor | None, kind: str) -> torch.Tensor:
+    if kind == "log_gain":
+        gain = None if batch.gain is None else batch.gain.to(output.device)
+        return light_field_loss(output, masks, gain, dice_weight, pixel_weight)
+    return segmentation_loss(output, masks, dice_weight, pixel_weight)
 
 
 def train(config: TrainConfig, training: ImagePool | Sequence[LabelledImage],
@@ -216,6 +247,7 @@ def train(config: TrainConfig, training: ImagePool | Sequence[LabelledImage],
     torch.use_deterministic_algorithms(True, warn_only=True)
     rng = np.random.default_rng([config.seed, 0x7EA1])
     model = build_model(config.architecture).to(device)
+    kind = architecture_info(config.architecture).output
     optimizer = torch.optim.SGD(model.parameters(), lr=config.learning_rate, momentum=config.momentum,
                                 weight_decay=config.weight_decay)
     pool = training if isinstance(training, ImagePool) else None
@@ -257,7 +289,7 @@ def train(config: TrainConfig, training: ImagePool | Sequence[LabelledImage],
         pixel_weight = None
         if config.bright_weight > 1 and batch.bright is not None:
             pixel_weight = (1.0 + (config.bright_weight - 1.0) * batch.bright).to(device)
-        loss = segmentation_loss(output, batch.masks.to(device), config.dice_weight, pixel_weight)
+        loss = _loss(output, batch, batch.masks.to(device), config.dice_weight, pixel_weight, kind)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -283,7 +315,7 @@ def train(config: TrainConfig, training: ImagePool | Sequence[LabelledImage],
 
 def _log_entry(model: torch.nn.Module, batches: Sequence[PatchBatch], device: torch.device, config: TrainConfig,
                iteration: int, start: float, learning_rate: float, train_loss: float) -> LogEntry:
-    metrics = evaluate(model, batches, device, config.dice_weight)
+    metrics = evaluate(model, batches, device, config.dice_weight, architecture_info(config.architecture).output)
     return LogEntry(iteration=iteration, epoch=iteration / config.iterations_per_epoch,
                     seconds=time.perf_counter() - start, learning_rate=learning_rate, train_loss=train_loss,
                     validation=metrics)
