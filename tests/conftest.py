@@ -52,7 +52,8 @@ def write_brightness_model(path: Path, *, output: str = "probability", gain: flo
     """A real ONNX segmenter following the model contract: ``sigmoid(gain * (mean colour - 0.5))``.
 
     Bright pixels come out caustic, dark ones clean; ``output`` picks the contract's
-    output kind (``probability``, ``logit`` or ``logits2``). ``channel_weights`` weigh
+    output kind (``probability``, ``logit``, ``logits2``, or ``log_gain``: then the model
+    says ``log G = gain * (mean colour - 0.5)``). ``channel_weights`` weigh
     the input channels in the model's own colour order (they sum to 3 for a plain mean).
     """
     import onnx
@@ -68,6 +69,8 @@ def write_brightness_model(path: Path, *, output: str = "probability", gain: flo
     elif output == "logits2":
         nodes.append(helper.make_node("Neg", ["logit"], ["negative"]))
         nodes.append(helper.make_node("Concat", ["negative", "logit"], ["logits2"], axis=1))
+    elif output == "log_gain":
+        nodes.append(helper.make_node("Identity", ["logit"], ["log_gain"]))
     graph = helper.make_graph(
         nodes, "brightness",
         [helper.make_tensor_value_info("image", TensorProto.FLOAT, ["n", 3, "h", "w"])],

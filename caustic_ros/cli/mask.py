@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from caustic_ros.errors import CausticError, ConfigError
-from caustic_ros.io.image_files import read_image, write_png
+from caustic_ros.io.image_files import read_image, write_png, write_tiff
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -16,7 +16,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Segment the caustics of each IMAGE (any file OpenCV reads: PNG, JPEG, TIFF, 8 or 16 bit, "
                     "mono or colour) with the mask stage the live node runs, and write DIR/<stem>_mask.png "
                     "(mono8, the image's size, 255 = caustic; with --probability also "
-                    "DIR/<stem>_probability.png, 0..255). An image that cannot be read is reported on one line "
+                    "DIR/<stem>_probability.png, 0..255; with a light-field model, such as the shipped one, "
+                    "--gain writes DIR/<stem>_gain.tiff, float32, the light relative to a calm surface, and "
+                    "--flatten DIR/<stem>_flattened.png, the image with the caustic light divided out). An image that cannot be read is reported on one line "
                     "and skipped; the exit status is then 1. Example: caustic-ros mask dive/*.jpg "
                     "--output-dir masks/")
     parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="image files to mask")
@@ -35,6 +37,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="run the network at this longer image side, 0 = the image's own size "
                              "(default: the mask stage's default, 640)")
     parser.add_argument("--probability", action="store_true", help="also write <stem>_probability.png")
+    parser.add_argument("--gain-threshold", type=float, default=None, metavar="T",
+                        help="light-field models: caustic where the light is at least 1 + T times that of a calm "
+                             "surface (default 0.3)")
+    parser.add_argument("--gain", action="store_true", help="also write <stem>_gain.tiff (float32, 1.0 = calm)")
+    parser.add_argument("--flatten", action="store_true",
+                        help="also write <stem>_flattened.png (the caustic light divided out, the input's depth)")
     parser.set_defaults(func=run)
 
 
@@ -49,7 +57,10 @@ def run(args: argparse.Namespace) -> int:
                                          sliding_window=args.sliding_window,
                                          inference_long_side=(MaskConfig.inference_long_side if args.long_side is None
                                                               else args.long_side),
-                                         publish_probability=args.probability))
+                                         gain_threshold=(MaskConfig.gain_threshold if args.gain_threshold is None
+                                                         else args.gain_threshold),
+                                         publish_probability=args.probability, publish_gain=args.gain,
+                                         publish_flattened=args.flatten))
     try:
         args.output_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:  # a parent that is a file, no permission
@@ -66,8 +77,15 @@ def run(args: argparse.Namespace) -> int:
             written = [(out, result.mask)]
             if result.probability is not None:
                 written.append((args.output_dir / f"{path.stem}_probability.png", result.probability))
+            if args.gain and result.gain is not None:
+                written.append((args.output_dir / f"{path.stem}_gain.tiff", result.gain))
+            if result.flattened is not None:
+                written.append((args.output_dir / f"{path.stem}_flattened.png", result.flattened))
             for target, array in written:
-                write_png(target, array)
+                if target.resolve() == path.resolve():
+                    msg = f"refusing to overwrite the input {path}"
+                    raise ConfigError(msg)
+                (write_tiff if target.suffix == ".tiff" else write_png)(target, array)
         except CausticError as exc:
             # One bad image does not stop the others; the exit status still says that one failed.
             print(f"caustic-ros mask: error: {exc}", file=sys.stderr)

@@ -44,6 +44,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="video models: earlier frames in each camera's temporal reference, 0 = each frame "
                              "on its own, by the single-image model; overrides the params file")
     parser.add_argument("--probability", action="store_true", help="also write <cam>/caustic_probability")
+    parser.add_argument("--gain-threshold", type=float, metavar="T",
+                        help="light-field models: caustic where the light is at least 1 + T times that of a calm "
+                             "surface; overrides the params file")
+    parser.add_argument("--gain", action="store_true",
+                        help="light-field models: also write <cam>/caustic_gain (32FC1, 1.0 = calm light)")
+    parser.add_argument("--flatten", action="store_true",
+                        help="light-field models: also write <cam>/image_flattened (the caustic light divided out)")
     parser.add_argument("--stages", default="masks,features,odometry", metavar="STAGE[,STAGE...]",
                         help="what to make: masks (every camera), features and odometry (every stereo pair "
                              "<rig>/left + <rig>/right, written to <rig>/features, <rig>/odometry, <rig>/path), "
@@ -86,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
     overrides = {"segmenter": args.segmenter, "model_path": args.model, "threshold": args.threshold,
                  "margin_px": args.margin, "threads": args.threads,
                  "inference_long_side": args.long_side, "temporal_frames": args.temporal_frames,
-                 "publish_probability": args.probability or None}
+                 "publish_probability": args.probability or None, "gain_threshold": args.gain_threshold,
+                 "publish_gain": args.gain or None, "publish_flattened": args.flatten or None}
     mask = dataclasses.replace(mask, **{key: value for key, value in overrides.items() if value is not None})
     # Cameras named on the command line must all be there; a params file's may describe a bigger rig.
     require_cameras = bool(args.cameras)

@@ -50,11 +50,27 @@ def write_png(path: Path, image: np.ndarray) -> None:
     Raises:
         ImageEncodingError: the image cannot be encoded or the file cannot be written.
     """
+    _write(path, image, ".png")
+
+
+def write_tiff(path: Path, image: np.ndarray) -> None:
+    """Encode ``image`` as TIFF (float32 planes stay float32) and write it, as :func:`write_png` does.
+
+    Raises:
+        ImageEncodingError: the image cannot be encoded or the file cannot be written.
+    """
+    _write(path, image, ".tiff")
+
+
+def _write(path: Path, image: np.ndarray, extension: str) -> None:
     import cv2
 
-    ok, encoded = cv2.imencode(".png", image)
+    try:
+        ok, encoded = cv2.imencode(extension, image)
+    except cv2.error:
+        ok = False
     if not ok:
-        msg = f"cannot encode {path} as PNG"
+        msg = f"cannot encode {path} as {extension[1:].upper()}"
         raise ImageEncodingError(msg)
     try:
         path.write_bytes(encoded.tobytes())

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from caustic_ros.core.image_format import to_bgr8
+from caustic_ros.core.light_field import GAIN_THRESHOLD, flattened, gain_confidence
 from caustic_ros.core.segmentation import (
     DEFAULT_INFERENCE_LONG_SIDE,
     OnnxSegmenter,
@@ -23,7 +24,7 @@ from caustic_ros.core.segmentation import (
     probability_to_mono8,
 )
 from caustic_ros.core.temporal import FIRST_PASS_LONG_SIDE, TemporalConfig, TemporalReference
-from caustic_ros.errors import ImageEncodingError
+from caustic_ros.errors import ConfigError, ImageEncodingError
 from caustic_ros.pipeline.parameter_table import MASK_STAGE_PARAMETERS, check_values
 
 
@@ -44,7 +45,10 @@ class MaskConfig:
     sliding_window: bool = False
     inference_scale: float = 1.0
     inference_long_side: int = DEFAULT_INFERENCE_LONG_SIDE
+    gain_threshold: float = GAIN_THRESHOLD
     publish_probability: bool = False
+    publish_gain: bool = False
+    publish_flattened: bool = False
     invert_mask: bool = False
     temporal_frames: int = TemporalConfig.frames
     temporal_interval_s: float = TemporalConfig.interval_s
@@ -88,6 +92,13 @@ class MaskResult:
     reference: np.ndarray | None = None
     #: ``mask`` is 255 = clean (``mask_polarity: clean_white``) rather than 255 = caustic.
     inverted: bool = False
+    #: A light-field model's caustic gain at the image's size, ``(H, W) float32`` (1 = calm),
+    #: where ``publish_gain`` or ``publish_flattened`` (or :meth:`MaskProcessor.process`'s
+    #: ``want_gain``) asked for it; else None.
+    gain: np.ndarray | None = None
+    #: The frame with the gain divided out (:func:`~caustic_ros.core.light_field.flattened`),
+    #: the input's layout and dtype, where ``publish_flattened``; else None.
+    flattened: np.ndarray | None = None
 
     @property
     def caustic_mask(self) -> np.ndarray:
@@ -110,6 +121,7 @@ class MaskProcessor:
             inference_scale=config.inference_scale,
             inference_long_side=config.inference_long_side,
         )
+        self._check_light_field(config)
         #: With a video model: the shipped single-image model, which masks caustics for
         #: registration (the video model was trained on references registered with it) and
         #: masks every frame that has no earlier frames yet, and photographs (all frames
@@ -122,11 +134,24 @@ class MaskProcessor:
         self._histories: dict[str, TemporalReference] = {}
         self._histories_lock = threading.Lock()
 
+    @property
+    def predicts_gain(self) -> bool:
+        """The model is a light-field one: it predicts the caustic gain, the mask follows from it."""
+        return isinstance(self.segmenter, OnnxSegmenter) and self.segmenter.predicts_gain
+
+    def _check_light_field(self, config: MaskConfig) -> None:
+        if (config.publish_gain or config.publish_flattened) and not self.predicts_gain:
+            what = "publish_gain" if config.publish_gain else "publish_flattened"
+            model = getattr(self.segmenter, "name", config.segmenter)
+            msg = (f"{what} needs a light-field model (contract output log_gain, see caustic-ros train --arch "
+                   f"causticnet_gain); {model} predicts a mask only")
+            raise ConfigError(msg)
+
     def reconfigured(self, config: MaskConfig) -> MaskProcessor:
         """A processor with ``config`` that keeps what the change does not touch.
 
-        The model sessions stay when only the threshold, margin, polarity or probability
-        output change (no reload of the ONNX file, which takes a fraction of a second and
+        The model sessions stay when only the thresholds, margin, polarity or the optional
+        outputs change (no reload of the ONNX file, which takes a fraction of a second and
         would stall a live camera), and each camera's temporal history stays unless the
         history's own settings change.
 
@@ -138,6 +163,7 @@ class MaskProcessor:
                           "inference_long_side")
         if any(getattr(config, name) != getattr(self.config, name) for name in session_fields):
             return MaskProcessor(config)
+        self._check_light_field(config)
         processor = copy.copy(self)
         processor.config = config
         if config.temporal != self.config.temporal:
@@ -157,7 +183,8 @@ class MaskProcessor:
                 self._histories[stream] = TemporalReference(self.config.temporal)
             return self._histories[stream]
 
-    def process(self, image: np.ndarray, *, stream: str = "", stamp_s: float | None = None) -> MaskResult:
+    def process(self, image: np.ndarray, *, stream: str = "", stamp_s: float | None = None,
+                want_gain: bool = False) -> MaskResult:
         """Segment one ``(H, W)`` or ``(H, W, C)`` image (see :func:`to_bgr8`).
 
         Args:
@@ -165,6 +192,8 @@ class MaskProcessor:
             stream: which camera it comes from; each has its own temporal history.
             stamp_s: its capture time. With a video model, frames of one stream must come
                 in time order; a frame without a stamp is masked as a photograph.
+            want_gain: return a light-field model's gain even where ``publish_gain`` is off
+                (for a stage downstream that divides it out).
 
         Raises:
             ImageEncodingError: an image smaller than :data:`MIN_IMAGE_SIDE` on a side.
@@ -193,14 +222,23 @@ class MaskProcessor:
                                else self.single.working_probability(working))
             if probability.shape != bgr.shape[:2]:
                 probability = cv2.resize(probability, (bgr.shape[1], bgr.shape[0]), interpolation=cv2.INTER_LINEAR)
+        elif self.predicts_gain:
+            assert isinstance(self.segmenter, OnnxSegmenter)
+            log_gain = self.segmenter.log_gain(image)
+            probability = gain_confidence(log_gain, self.config.gain_threshold)
         else:
             probability = self.segmenter.probability(image)
         mask = mask_from_probability(probability, self.config.threshold, self.config.margin_px)
         if self.config.invert_mask:
             mask = 255 - mask
         prob8 = probability_to_mono8(probability) if self.config.publish_probability else None
+        gain = field = None
+        if self.predicts_gain and (want_gain or self.config.publish_gain or self.config.publish_flattened):
+            gain = np.exp(log_gain).astype(np.float32)
+            if self.config.publish_flattened:
+                field = flattened(image if image.dtype in (np.uint8, np.uint16) else to_bgr8(image), gain)
         return MaskResult(mask=mask, probability=prob8, seconds=time.perf_counter() - start, reference_frames=depth,
-                          reference=reference, inverted=self.config.invert_mask)
+                          reference=reference, inverted=self.config.invert_mask, gain=gain, flattened=field)
 
 
 def _shrink(bgr: np.ndarray, long_side: int) -> np.ndarray:

@@ -12,6 +12,7 @@ import dataclasses
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from caustic_ros.core.light_field import GAIN_THRESHOLD
 from caustic_ros.core.segmentation import DEFAULT_INFERENCE_LONG_SIDE
 from caustic_ros.core.temporal import TemporalConfig
 from caustic_ros.errors import ConfigError
@@ -117,7 +118,15 @@ MASK_STAGE_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "whatever the camera's resolution); 0 = the camera's own size", 32, 8192, also=(0,)),
     ParameterSpec("inference_scale", 1.0, "a further resize factor on that working size; below 1 trades "
                   "detail for speed", 0.05, 4.0),
-    ParameterSpec("publish_probability", False, "also publish <cam>/caustic_probability (mono8 0..255)"),
+    ParameterSpec("gain_threshold", GAIN_THRESHOLD, "light-field models (the shipped one): a pixel is caustic "
+                  "where the waves give it at least 1 + this times the light of a calm surface (0.3: 1.3x); "
+                  "mask-only models ignore it", 0.01, 10.0),
+    ParameterSpec("publish_probability", False, "also publish <cam>/caustic_probability (mono8 0..255; for a "
+                  "light-field model the mask confidence, 128 at the gain threshold)"),
+    ParameterSpec("publish_gain", False, "light-field models: also publish <cam>/caustic_gain (32FC1, the light "
+                  "relative to a calm surface: 1.0 = calm, 2.0 = twice the light)"),
+    ParameterSpec("publish_flattened", False, "light-field models: also publish <cam>/image_flattened (the frame "
+                  "with the caustic light divided out in linear light, in the camera's encoding)"),
     ParameterSpec("mask_polarity", "caustic_white", "caustic_white: 255 = caustic (the contract); "
                   "clean_white: 255 = clean, for consumers that want a feature-detection mask",
                   choices=("caustic_white", "clean_white")),

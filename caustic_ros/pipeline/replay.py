@@ -495,7 +495,7 @@ def replay_bag(input_path: str | Path, output_path: str | Path, *, config: Repla
                 warn(f"cameras not in the bag, skipped: {', '.join(absent)} (no {transport} topic); masking "
                      f"{', '.join(stream.camera or '/' for stream in streams)}")
             processor = processor or MaskProcessor(replay_mask_config(config))
-            _refuse_output_topics_in_input(bag.connections, streams, processor.config.publish_probability)
+            _refuse_output_topics_in_input(bag.connections, streams, MaskStage(processor).outputs())
             with BagWriter(output_path, overwrite=config.overwrite, source=input_path,
                            compress=config.compress) as writer:
                 stereo = _stereo_runner(config, streams, bag.connections, warn)
@@ -585,11 +585,11 @@ def _stereo_summary(runner: StereoRunner) -> dict[str, dict[str, Any]]:
 
 
 def _refuse_output_topics_in_input(connections: Sequence[BagConnection], streams: Sequence[CameraStream],
-                                   with_probability: bool) -> None:
+                                   outputs: Iterable[str]) -> None:
     existing = {conn.topic for conn in connections}
+    names = list(outputs)
     for stream in streams:
-        clashes = [topic for topic in (stream.mask_topic, stream.probability_topic if with_probability else None)
-                   if topic in existing]
+        clashes = [f"{stream.camera}/{name}" for name in names if f"{stream.camera}/{name}" in existing]
         if clashes:
             msg = (f"the input already has {clashes[0]}; replaying a replayed bag would mix two mask streams "
                    f"on one topic (choose the cameras or replay the original recording)")

@@ -231,7 +231,8 @@ class MaskStage:
     """The caustic mask stage (paper Sec. 3.1) over a :class:`MaskProcessor`.
 
     Its value is the :class:`MaskResult`; it publishes ``caustic_mask`` (mono8, 255 =
-    caustic), and where asked ``caustic_probability`` and ``caustic_mask/compressed``.
+    caustic), and where asked ``caustic_probability``, ``caustic_mask/compressed``, and for a
+    light-field model ``caustic_gain`` (32FC1) and ``image_flattened``.
     """
 
     name: ClassVar[str] = "masks"
@@ -246,6 +247,10 @@ class MaskStage:
             names["caustic_mask/compressed"] = PNG_IMAGE
         if self.processor.config.publish_probability:
             names["caustic_probability"] = MONO8_IMAGE
+        if self.processor.config.publish_gain:
+            names["caustic_gain"] = ENCODED_IMAGE
+        if self.processor.config.publish_flattened:
+            names["image_flattened"] = ENCODED_IMAGE
         return names
 
     def process(self, frame: Frame) -> StageResult:
@@ -265,4 +270,25 @@ class MaskStage:
             outputs.append(output("caustic_mask/compressed", PNG_IMAGE, result.mask))
         if result.probability is not None:
             outputs.append(output("caustic_probability", MONO8_IMAGE, result.probability))
+        if self.processor.config.publish_gain and result.gain is not None:
+            outputs.append(output("caustic_gain", ENCODED_IMAGE, EncodedImage(result.gain, "32FC1")))
+        if result.flattened is not None:
+            outputs.append(output("image_flattened", ENCODED_IMAGE,
+                                  EncodedImage(result.flattened, flattened_encoding(frame.encoding, result.flattened))))
         return StageResult(value=result, outputs=tuple(outputs))
+
+
+#: Encodings whose decoded arrays :func:`~caustic_ros.core.light_field.flattened` returns as
+#: they are, so the flattened frame goes out in the camera's own encoding.
+_FLATTENED_KEPT = {"mono8": 1, "8UC1": 1, "mono16": 1, "16UC1": 1, "bgr8": 3, "rgb8": 3, "8UC3": 3, "bgr16": 3,
+                   "rgb16": 3, "16UC3": 3, "bgra8": 4, "rgba8": 4, "bgra16": 4, "rgba16": 4}
+
+
+def flattened_encoding(source_encoding: str, image: np.ndarray) -> str:
+    """The encoding ``image_flattened`` is published in: the camera's own where the array fits it
+    (Bayer mosaics are published debayered, compressed and float frames as mono8/bgr8 or 16)."""
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    depth16 = image.dtype == np.uint16
+    if _FLATTENED_KEPT.get(source_encoding) == channels and (("16" in source_encoding) == depth16):
+        return source_encoding
+    return {1: "mono", 3: "bgr", 4: "bgra"}[channels] + ("16" if depth16 else "8")

@@ -37,6 +37,29 @@ def test_mask_writes_one_same_sized_mask_per_image_and_never_touches_inputs(cli,
     assert [p.read_bytes() for p in images] == before
 
 
+def test_mask_gain_and_flatten_write_a_float_tiff_and_a_flattened_png(cli, brightness_model, tmp_path):
+    image = rendered_image(tmp_path / "a.png", 3)
+    model = brightness_model("gain.onnx", output="log_gain", gain=2.0)
+    result = cli("mask", str(image), "--output-dir", str(tmp_path / "out"), "--model", str(model), "--gain",
+                 "--flatten", "--gain-threshold", "0.1", "--long-side", "0")
+    assert result.returncode == 0, result.stderr
+    gain = cv2.imread(str(tmp_path / "out" / "a_gain.tiff"), cv2.IMREAD_UNCHANGED)
+    flat = cv2.imread(str(tmp_path / "out" / "a_flattened.png"), cv2.IMREAD_UNCHANGED)
+    source = cv2.imread(str(image), cv2.IMREAD_UNCHANGED)
+    assert gain.dtype == np.float32 and gain.shape == (72, 96)
+    # the test model: log G = 2 (mean colour - 0.5), so brighter pixels have more gain
+    expected = np.exp(2.0 * (source.astype(np.float32).mean(axis=2) / 255.0 - 0.5))
+    assert np.allclose(gain, expected, rtol=0.02)
+    assert flat.shape == source.shape and flat.dtype == np.uint8
+    lit = gain > 1.05
+    assert (flat[lit].astype(int).sum(axis=-1) < source[lit].astype(int).sum(axis=-1)).mean() > 0.9
+    refused = cli("mask", str(image), "--output-dir", str(tmp_path / "no"), "--model", str(brightness_model()),
+                  "--gain")
+    assert refused.returncode != 0
+    assert refused.stderr.strip().count("\n") == 0 and "light-field model" in refused.stderr
+    assert "Traceback" not in refused.stderr
+
+
 def test_mask_long_side_changes_the_working_size_not_the_mask_size(cli, brightness_model, tmp_path):
     image = rendered_image(tmp_path / "a.png")
     for long_side in ("0", "200"):

@@ -396,3 +396,27 @@ def test_the_correct_stage_writes_corrected_keyframes_with_their_source_stamps(s
     record = json.loads(summary.summary_path.read_text())
     stereo = next(iter(record["stereo"].values()))
     assert stereo["correct"]["corrected"] == 2 and stereo["correct"]["keyframes"] == 3
+
+
+def test_cli_replay_writes_the_gain_and_flattened_frames_of_a_light_field_model(recorded_bag, cli, brightness_model,
+                                                                               tmp_path):
+    recording = recorded_bag("rosbag2_mcap")
+    model = brightness_model("gain.onnx", output="log_gain", gain=2.0)
+    result = cli("replay", str(recording.path), "--output", str(tmp_path / "out"), "--model", str(model),
+                 "--gain", "--flatten", "--stages", "masks", "--long-side", "0")
+    assert result.returncode == 0, result.stderr
+    for camera, source in SOURCES.items():
+        frames = recording.frames(source)
+        gains = decoded_output(tmp_path / "out", f"{camera}/caustic_gain")
+        flats = decoded_output(tmp_path / "out", f"{camera}/image_flattened")
+        assert len(gains) == len(flats) == len(frames)
+        for frame, (log_time, gain), (_, flat) in zip(frames, gains, flats):
+            assert log_time == frame.log_time_ns
+            assert gain.encoding == "32FC1" and (gain.height, gain.width) == (48, 64)
+            values = decode_any(gain, "sensor_msgs/msg/Image")
+            assert values.dtype == np.float32 and 0.3 < values.min() <= values.max() < 3.0
+            assert (flat.height, flat.width) == (48, 64)
+    refused = cli("replay", str(recording.path), "--output", str(tmp_path / "no"), "--segmenter", "threshold",
+                  "--gain")
+    assert refused.returncode != 0 and "light-field model" in refused.stderr and "Traceback" not in refused.stderr
+    assert not (tmp_path / "no").exists()
