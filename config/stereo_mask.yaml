@@ -43,8 +43,16 @@
     temporal_interval_s: 0.25
     # A further resize factor on that working size (0.05..4); 0.5 is about 3x faster.
     inference_scale: 1.0
-    # Also publish <cam>/caustic_probability (mono8, 0..255).
+    # Light-field models (the shipped one): a pixel is caustic where the waves give it at
+    # least 1 + this times the light of a calm surface (0.3: 1.3x). Mask-only models ignore it.
+    gain_threshold: 0.3
+    # Also publish <cam>/caustic_probability (mono8, 0..255; for a light-field model the
+    # mask confidence, 128 at the gain threshold).
     publish_probability: false
+    # Light-field models: also publish <cam>/caustic_gain (32FC1, 1.0 = calm light) and
+    # <cam>/image_flattened (the frame with the caustic light divided out, camera encoding).
+    publish_gain: false
+    publish_flattened: false
     # caustic_white: 255 = caustic (the topic contract); clean_white: 255 = clean.
     mask_polarity: caustic_white
     # Image subscriptions. auto: reliable where every publisher of the topic is reliable,
