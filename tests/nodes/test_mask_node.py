@@ -184,6 +184,36 @@ def test_an_onnx_model_drives_mask_probability_and_polarity(peer: Any, start_nod
     assert streams.latest_values()["segmenter"] == "onnx:tiny.onnx"
 
 
+def test_a_light_field_model_publishes_the_gain_and_the_flattened_frame(peer: Any, start_node: Any,
+                                                                         brightness_model: Any) -> None:
+    from sensor_msgs.msg import Image
+
+    from caustic_ros.io.image_codec import decode_image
+
+    model = brightness_model("gain.onnx", output="log_gain", gain=2.0)
+    node = start_node(model_path=str(model), cameras="['/cam']", publish_gain="true", publish_flattened="true",
+                      inference_long_side="0")
+    gains: list[Any] = []
+    flats: list[Any] = []
+    peer.node.create_subscription(Image, "/cam/caustic_gain", gains.append, reliable_qos())
+    peer.node.create_subscription(Image, "/cam/image_flattened", flats.append, reliable_qos())
+    streams = Streams(peer)
+    streams.wait_connected(node)
+    msg = image_msg(bright_left_half(), "rgb8", 3)
+    mask = mask_array(streams.send_and_wait_for_mask(msg))
+    assert peer.spin_until(lambda: gains and flats, 10.0), node.log()
+    gain = decode_image(gains[0])
+    assert gains[0].encoding == "32FC1" and gain.shape == (48, 64)
+    assert gains[0].header.stamp == msg.header.stamp and flats[0].header.frame_id == msg.header.frame_id
+    # log G = 2 (mean - 0.5): 250 grey -> G = 2.6 (caustic), 20 grey -> 0.42 (a dark cell)
+    assert np.allclose(gain[:, :30], np.exp(2.0 * (250 / 255 - 0.5)), rtol=0.01)
+    assert np.allclose(gain[:, 34:], np.exp(2.0 * (20 / 255 - 0.5)), rtol=0.01)
+    assert mask[:, :30].min() == 255 and mask[:, 34:].max() == 0
+    assert flats[0].encoding == "rgb8"
+    flat = decode_image(flats[0])
+    assert flat[:, :30].max() < 250 and flat[:, 34:].min() > 20  # the lit half darker, the dark half lighter
+
+
 def test_runtime_parameter_changes_are_validated(peer: Any, start_node: Any) -> None:
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
