@@ -89,13 +89,15 @@ class FeatureTracker:
         self._features = None
         self._stamp_s = None
 
-    def track(self, image: np.ndarray, mask: np.ndarray | None, stamp_s: float) -> Features:
+    def track(self, image: np.ndarray, mask: np.ndarray | None, stamp_s: float,
+              gain: np.ndarray | None = None) -> Features:
         """Features of the next frame of the stream.
 
         Args:
             image: ``(H, W)`` mono or ``(H, W, 3)`` BGR uint8 frame.
             mask: ``(H, W)`` uint8 caustic mask of the frame, 255 = caustic, or None.
             stamp_s: the frame's time in seconds, increasing.
+            gain: ``(H, W)`` its caustic gain, divided out where the config's ``flatten`` says.
 
         Returns:
             Tracked features first (ids as before, ``ages`` >= 1, ``velocities`` in px/s),
@@ -109,7 +111,7 @@ class FeatureTracker:
         if not np.isfinite(stamp_s):
             msg = f"frame stamp must be finite, got {stamp_s}"
             raise ConfigError(msg)
-        prepared = prepare_image(image, mask, self.config)
+        prepared = prepare_image(image, mask, self.config, gain=gain)
         previous, features = self._previous, self._features
         gap = None if self._stamp_s is None else float(stamp_s) - self._stamp_s
         continuing = (previous is not None and features is not None and gap is not None

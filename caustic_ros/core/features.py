@@ -78,6 +78,7 @@ import threading
 import cv2
 import numpy as np
 
+from caustic_ros.core.light_field import flattened
 from caustic_ros.core.photometric import clean_pixels, grey_image, locally_normalised
 from caustic_ros.errors import ConfigError, GeometryError
 
@@ -119,6 +120,9 @@ class FeatureConfig:
             normalised image under a tracked feature (see the module's tracking table).
         normalise_sigma: scale of that local mean, as a share of the image's longer side
             (caustic cells span a share of the frame, not a number of pixels).
+        flatten: where the frame comes with a light-field model's caustic gain, divide the
+            gain out (:func:`~caustic_ros.core.light_field.flattened`) instead of the local
+            normalisation; frames without one are normalised as ``normalise`` says.
         ratio: Lowe's ratio test on top of the cross-check; 1.0 switches it off.
         tracking: one of :data:`TRACKING_MODES`, for :class:`FeatureTracker` and
             :func:`match_inliers`.
@@ -144,6 +148,7 @@ class FeatureConfig:
     normalise: bool = True
     normalise_clean_only: bool = False
     normalise_sigma: float = 0.004
+    flatten: bool = False
     ratio: float = 1.0
     tracking: str = "optical_flow"
     klt_window_px: int = 15
@@ -307,7 +312,7 @@ class PreparedImage:
 
 
 def prepare_image(image: np.ndarray, mask: np.ndarray | None, config: FeatureConfig, *,
-                  distances: bool = True) -> PreparedImage:
+                  distances: bool = True, gain: np.ndarray | None = None) -> PreparedImage:
     """Check an image and its caustic mask once and turn them into what detection needs.
 
     Args:
@@ -318,6 +323,8 @@ def prepare_image(image: np.ndarray, mask: np.ndarray | None, config: FeatureCon
             of a few hundred points (a stereo pair's right image) does without: its
             :meth:`PreparedImage.support_is_clean` looks at the pixels around each point
             instead (a distance transform of 640x480 costs more than that).
+        gain: ``(H, W)`` the frame's caustic gain (a light-field model's), divided out where
+            ``config.flatten``.
 
     Raises:
         ImageEncodingError: empty image or unsupported dtype / channels.
@@ -325,7 +332,9 @@ def prepare_image(image: np.ndarray, mask: np.ndarray | None, config: FeatureCon
     """
     grey = grey_image(image)
     clean = clean_pixels(mask, grey.shape)
-    if config.normalise:
+    if config.flatten and gain is not None:
+        grey = flattened(grey, gain)
+    elif config.normalise:
         grey = locally_normalised(grey, clean if config.normalise_clean_only else None,
                                   config.normalise_sigma * max(grey.shape))
     distance = None

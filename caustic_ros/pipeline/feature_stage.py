@@ -94,7 +94,9 @@ class FeatureStage:
             raise GeometryError(msg)
         # The left luminance once, for the tracker and the stereo matching both.
         left_grey = grey_image(pair.left.image)
-        left = self.tracker.track(left_grey, left_mask, pair.left.stamp_s)
+        left_masks = pair.left_results.get(self.masks_stage)
+        left = self.tracker.track(left_grey, left_mask, pair.left.stamp_s,
+                                  None if left_masks is None else getattr(left_masks, "gain", None))
         stereo = stereo_correspondences(left_grey, pair.right.image, left, calibration, left_mask=left_mask,
                                         right_mask=right_mask, config=self.config)
         left_uv = left.points.astype(np.float64)

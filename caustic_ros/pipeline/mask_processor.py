@@ -92,9 +92,8 @@ class MaskResult:
     reference: np.ndarray | None = None
     #: ``mask`` is 255 = clean (``mask_polarity: clean_white``) rather than 255 = caustic.
     inverted: bool = False
-    #: A light-field model's caustic gain at the image's size, ``(H, W) float32`` (1 = calm),
-    #: where ``publish_gain`` or ``publish_flattened`` (or :meth:`MaskProcessor.process`'s
-    #: ``want_gain``) asked for it; else None.
+    #: A light-field model's caustic gain at the image's size, ``(H, W) float32`` (1 = calm);
+    #: None for mask-only models.
     gain: np.ndarray | None = None
     #: The frame with the gain divided out (:func:`~caustic_ros.core.light_field.flattened`),
     #: the input's layout and dtype, where ``publish_flattened``; else None.
@@ -183,8 +182,7 @@ class MaskProcessor:
                 self._histories[stream] = TemporalReference(self.config.temporal)
             return self._histories[stream]
 
-    def process(self, image: np.ndarray, *, stream: str = "", stamp_s: float | None = None,
-                want_gain: bool = False) -> MaskResult:
+    def process(self, image: np.ndarray, *, stream: str = "", stamp_s: float | None = None) -> MaskResult:
         """Segment one ``(H, W)`` or ``(H, W, C)`` image (see :func:`to_bgr8`).
 
         Args:
@@ -192,8 +190,6 @@ class MaskProcessor:
             stream: which camera it comes from; each has its own temporal history.
             stamp_s: its capture time. With a video model, frames of one stream must come
                 in time order; a frame without a stamp is masked as a photograph.
-            want_gain: return a light-field model's gain even where ``publish_gain`` is off
-                (for a stage downstream that divides it out).
 
         Raises:
             ImageEncodingError: an image smaller than :data:`MIN_IMAGE_SIDE` on a side.
@@ -233,7 +229,8 @@ class MaskProcessor:
             mask = 255 - mask
         prob8 = probability_to_mono8(probability) if self.config.publish_probability else None
         gain = field = None
-        if self.predicts_gain and (want_gain or self.config.publish_gain or self.config.publish_flattened):
+        # Always kept for a light-field model: the features stage divides it out downstream.
+        if self.predicts_gain:
             gain = np.exp(log_gain).astype(np.float32)
             if self.config.publish_flattened:
                 field = flattened(image if image.dtype in (np.uint8, np.uint16) else to_bgr8(image), gain)

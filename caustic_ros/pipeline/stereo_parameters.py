@@ -49,6 +49,8 @@ STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "support that must be free of caustic pixels (1 = all of it)", 0.0, 4.0, read_only=True),
     ParameterSpec("feature_normalise", FeatureConfig.normalise, "divide the image by its local mean before "
                   "detecting and tracking (the light between caustic lines changes too)", read_only=True),
+    ParameterSpec("feature_flatten", FeatureConfig.flatten, "with a light-field model: divide its caustic gain out "
+                  "of the image before detecting and tracking, instead of feature_normalise", read_only=True),
     ParameterSpec("publish_features_image", False, "also publish <rig>/features_image (bgr8): the left image with "
                   "its features, filled where they found a stereo match"),
     ParameterSpec("odom_frame", "odom", "frame_id of <rig>/odometry and <rig>/path", read_only=True),
@@ -125,7 +127,8 @@ def stereo_settings(values: dict[str, Any]) -> StereoSettings:
         msg = f"left_camera and right_camera must differ, got {checked['left_camera']} twice"
         raise ConfigError(msg)
     features = FeatureConfig(detector=checked["feature_detector"], max_features=checked["max_features"],
-                             margin_scale=checked["feature_margin_scale"], normalise=checked["feature_normalise"])
+                             margin_scale=checked["feature_margin_scale"], normalise=checked["feature_normalise"],
+                             flatten=checked["feature_flatten"])
     odometry = StereoOdometryConfig(min_inliers=checked["odometry_min_inliers"],
                                     min_landmarks=max(StereoOdometryConfig.min_landmarks,
                                                       checked["odometry_min_inliers"]),
