@@ -572,7 +572,8 @@ def match_descriptors(descriptors_a: np.ndarray, descriptors_b: np.ndarray, *, r
 
 
 def match_inliers(image_a: np.ndarray, image_b: np.ndarray, mask_a: np.ndarray | None = None,
-                  mask_b: np.ndarray | None = None, config: FeatureConfig = FeatureConfig()) -> MatchCount:
+                  mask_b: np.ndarray | None = None, config: FeatureConfig = FeatureConfig(), *,
+                  gain_a: np.ndarray | None = None, gain_b: np.ndarray | None = None) -> MatchCount:
     """How many correspondences survive between two views: the paper's matching test (Sec. 2.3.2, 3.2.2).
 
     Features are detected on both images (``config.tracking == "descriptor"``) and
@@ -584,6 +585,7 @@ def match_inliers(image_a: np.ndarray, image_b: np.ndarray, mask_a: np.ndarray |
     Args:
         image_a, image_b: ``(H, W)`` mono or ``(H, W, 3)`` BGR uint8 views of one scene.
         mask_a, mask_b: their caustic masks (``(H, W) uint8``, 255 = caustic) or None.
+        gain_a, gain_b: their caustic gains, divided out where ``config.flatten``, or None.
         config: the pipeline under test.
 
     Returns:
@@ -592,8 +594,8 @@ def match_inliers(image_a: np.ndarray, image_b: np.ndarray, mask_a: np.ndarray |
     Raises:
         ImageEncodingError, ConfigError: as :func:`prepare_image`.
     """
-    prepared_a = prepare_image(image_a, mask_a, config)
-    prepared_b = prepare_image(image_b, mask_b, config)
+    prepared_a = prepare_image(image_a, mask_a, config, gain=gain_a)
+    prepared_b = prepare_image(image_b, mask_b, config, gain=gain_b)
     features_a = detect_prepared(prepared_a, config)
     if config.tracking == "optical_flow":
         points_b, ok = track_points_lk(prepared_a.grey, prepared_b.grey, features_a.points,

@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -59,18 +59,24 @@ class FeaturePipelineMatcher:
     """
 
     config: FeatureConfig = dataclasses.field(default_factory=FeatureConfig)
+    #: ``image -> (H, W) float32`` caustic gain (a light-field model's), divided out where
+    #: ``config.flatten``; None leaves the images to the local normalisation.
+    gain: Callable[[np.ndarray], np.ndarray] | None = None
 
     @property
     def name(self) -> str:
         """A label for tables, e.g. ``default features: shi_tomasi + optical_flow, RANSAC F 1 px``."""
         config = self.config
         default = "default " if config == FeatureConfig() else ""
-        return f"{default}features: {config.detector} + {config.tracking}, RANSAC F {config.ransac_px:g} px"
+        light = ", flattened" if config.flatten and self.gain is not None else ""
+        return f"{default}features: {config.detector} + {config.tracking}{light}, RANSAC F {config.ransac_px:g} px"
 
     def __call__(self, image_a: np.ndarray, image_b: np.ndarray, mask_a: np.ndarray | None = None,
                  mask_b: np.ndarray | None = None) -> PairMatches:
         """Match ``image_a`` with ``image_b`` (``(H, W, 3) uint8`` BGR; masks ``(H, W) uint8``, 255 = caustic)."""
-        counted = match_inliers(image_a, image_b, mask_a, mask_b, self.config)
+        gains = ((self.gain(image_a), self.gain(image_b)) if self.config.flatten and self.gain is not None
+                 else (None, None))
+        counted = match_inliers(image_a, image_b, mask_a, mask_b, self.config, gain_a=gains[0], gain_b=gains[1])
         # match_inliers hands back the inliers' positions only; the other matches are
         # counted, at NaN, which nothing downstream reads (only inliers are checked).
         outliers = counted.matches - counted.inliers
@@ -208,7 +214,8 @@ def matching_report(result: MatchingExperimentResult) -> dict[str, Any]:
 
 def run_held_out_matching(sequences: Sequence[StereoSequence], predict: MaskPredictor, *,
                           separations_s: Sequence[float],
-                          features: FeatureConfig | None = None) -> HeldOutMatching:
+                          features: FeatureConfig | None = None,
+                          gain: Callable[[np.ndarray], np.ndarray] | None = None) -> HeldOutMatching:
     """Match every static sequence's pairs with the baseline and with the default features.
 
     Args:
@@ -217,6 +224,7 @@ def run_held_out_matching(sequences: Sequence[StereoSequence], predict: MaskPred
             each frame is segmented once for both runs.
         separations_s: frame separations of the pairs.
         features: the features under test; default :class:`FeatureConfig`.
+        gain: the model's caustic gain of an image, for features that divide it out.
 
     Raises:
         ConfigError: no sequence, a moving sequence or a separation the sequences do not reach.
@@ -225,7 +233,8 @@ def run_held_out_matching(sequences: Sequence[StereoSequence], predict: MaskPred
         msg = "the matching experiment needs at least one static sequence"
         raise ConfigError(msg)
     predict_once = cached_masks(predict)
-    matcher: PairMatcher = FeaturePipelineMatcher(features or FeatureConfig())
+    matcher: PairMatcher = FeaturePipelineMatcher(features or FeatureConfig(),
+                                                  None if gain is None else cached_masks(gain))
 
     def default_pipeline(image_a: np.ndarray, image_b: np.ndarray) -> PairMatches:
         return matcher(image_a, image_b, predict_once(image_a), predict_once(image_b))

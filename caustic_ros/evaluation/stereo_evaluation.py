@@ -64,6 +64,8 @@ class StereoEvaluationConfig:
         speed_mps: forward speed of the moving rig.
         model_path: ONNX model of the mask stage; empty for the shipped one.
         threads: onnxruntime threads of the mask stage.
+        feature_flatten: the features divide a light-field model's caustic gain out instead of
+            normalising by the local mean (``feature_flatten``); the model must predict gain.
     """
 
     features: bool = True
@@ -77,6 +79,7 @@ class StereoEvaluationConfig:
     speed_mps: float = DEFAULT_SPEED_MPS
     model_path: str = ""
     threads: int = 2
+    feature_flatten: bool = False
 
     def __post_init__(self) -> None:
         if not (self.features or self.odometry):
@@ -177,6 +180,9 @@ class StereoEvaluation:
 
         self.config = config
         self.processor = MaskProcessor(MaskConfig(model_path=config.model_path, threads=config.threads))
+        if config.feature_flatten and not self.processor.predicts_gain:
+            msg = "feature flattening needs a light-field model (contract output log_gain)"
+            raise ConfigError(msg)
         model = evaluated_model(self.processor, config.families)
         self.model_name, self.trained_on, self.families = model.name, model.trained_on, model.families
 
@@ -212,6 +218,7 @@ class StereoEvaluation:
         Args:
             announce: called with a line after each sequence (progress), or None.
         """
+        from caustic_ros.core.features import FeatureConfig
         from caustic_ros.evaluation.feature_quality import FeatureQualityCollector
         from caustic_ros.evaluation.held_out_matching import run_held_out_matching
         from caustic_ros.evaluation.odometry_evaluation import OdometryEvaluationResult, odometry_row
@@ -225,11 +232,13 @@ class StereoEvaluation:
         matching = None
         if config.features:
             statics = self.static_sequences()
+            features = FeatureConfig(flatten=config.feature_flatten)
             matching = run_held_out_matching(statics, lambda image: self.processor.process(image).caustic_mask,
-                                             separations_s=config.matching_separations_s)
+                                             separations_s=config.matching_separations_s, features=features,
+                                             gain=lambda image: self.processor.process(image).gain)
             say(f"Fig. 2.7 experiment on {len(statics)} static sequences: {time.perf_counter() - start:.0f} s")
         stages = DEFAULT_STAGES if config.odometry else ("masks", "features")
-        factory = stereo_stage_factory(stages)
+        factory = stereo_stage_factory(stages, features=FeatureConfig(flatten=config.feature_flatten))
         collector = FeatureQualityCollector() if config.features else None
         mask_stage = MaskStage(self.processor)
         odometry_rows = []
