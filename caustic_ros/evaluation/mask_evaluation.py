@@ -5,15 +5,22 @@ model's metadata says it never saw, so the figures measure generalisation to uns
 seabeds rather than memory of the training set. Three evaluations:
 
 - :class:`FrameEvaluation`: single rendered frames, the model next to the brightness
-  threshold (and optionally the paper's sliding window);
+  threshold (and optionally the paper's sliding window), against two truths: the physical
+  mask (the light at least 1.3x a calm surface's, :func:`physical_truth`, the headline) and
+  the paper's label (the R-CAUSTIC difference mask); and how well the frames flatten
+  (:mod:`caustic_ros.evaluation.light_field_evaluation`), by the model's gain field when it
+  predicts one; ``wide_world`` renders them in the widened world of training
+  (:func:`caustic_ros.train.data.widened_scene`);
 - :class:`VideoEvaluation`: moving-camera sequences at 10 Hz through the mask processor,
   each frame with its temporal reference, next to the shipped single-image model;
 - :func:`evaluate_cross_family`: one model trained per split of families (paper Table 1
   style) and scored on the split's other families.
 
 Bright objects count as false positives only where no caustic light reaches them (the
-renderer's irradiance decides). Every result record prints through ``lines()`` and goes
-to JSON through ``report()``.
+renderer's irradiance decides for the paper's label, the gain of the light for the
+physical truth, :func:`unlit_bright_objects`). Every F1 comes with its 1-pixel
+boundary-tolerant twin (:mod:`caustic_ros.core.metrics`). Every result record prints
+through ``lines()`` and goes to JSON through ``report()``.
 """
 
 from __future__ import annotations
@@ -24,12 +31,13 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from caustic_ros.core.metrics import ConfusionCounts, SegmentationScores
+from caustic_ros.core.metrics import BOUNDARY_TOLERANCE_PX, ConfusionCounts, SegmentationScores
 
 if TYPE_CHECKING:
     import numpy as np
 
     from caustic_ros.core.segmentation import Segmenter
+    from caustic_ros.evaluation.light_field_evaluation import FlatteningTable
     from caustic_ros.synth.render import SynthFrame
 
 #: Seeds of evaluation scenes start here, far from any training seed.
@@ -38,6 +46,16 @@ EVAL_SEED_BASE = 10_000_000
 VIDEO_RATE_HZ = 10.0
 #: Frames of a sequence before it is scored: the temporal history fills in the first second.
 VIDEO_WARM_UP_FRAMES = 10
+#: Stream of the evaluation seed that widens a frame's scene, apart from the one that samples it,
+#: so that the default frames stay what they were.
+_WIDE_WORLD_STREAM = 0x31DE
+#: The two truths of :class:`FrameEvaluation`, headline first.
+PHYSICAL = "physical"
+PAPER_LABEL = "paper label"
+#: Targets of the model's masks against the physical truth.
+MIN_CAUSTIC_F1 = 0.85
+MIN_NON_CAUSTIC_F1 = 0.95
+MAX_BRIGHT_FLAGGED = 0.05
 
 #: Cross-family splits in the spirit of the paper's Table 1 (train on some seabeds, test on
 #: others): similar backgrounds grouped, plus one single-family training.
@@ -47,11 +65,29 @@ CROSS_FAMILY_SPLITS: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = (
     (("mixed_bright",), ("sand_ripples", "flat_rock", "seagrass", "boulders")),
 )
 
-_TABLE_HEADER = (f"{'families':<28} {'method':<14} {'caustic F1':>10} {'non-caustic F1':>15} {'accuracy':>9} "
-                 f"{'bright FP':>10}")
+_TOLERANT = f"within {BOUNDARY_TOLERANCE_PX} px"
+_TABLE_HEADER = (f"{'families':<28} {'method':<14} {'caustic F1':>10} {_TOLERANT:>11} {'non-caustic F1':>15} "
+                 f"{_TOLERANT:>11} {'accuracy':>9} {'bright flagged':>14}")
 
 
-def render_eval_frames(family: str, count: int, width: int, height: int, seed: int) -> Iterator[SynthFrame]:
+def _widened_scene() -> Callable[[Any, Any], tuple[Any, int | None]]:
+    """:func:`caustic_ros.train.data.widened_scene`, the one definition of the widened world.
+
+    Raises:
+        ConfigError: the train extra (torch) is not installed.
+    """
+    from caustic_ros.errors import ConfigError
+
+    try:
+        from caustic_ros.train.data import widened_scene
+    except ImportError as exc:
+        msg = f"the widened world needs the train extra ({exc.name} missing)"
+        raise ConfigError(msg) from None
+    return widened_scene
+
+
+def render_eval_frames(family: str, count: int, width: int, height: int, seed: int, *,
+                       wide_world: bool = False) -> Iterator[SynthFrame]:
     """Render ``count`` independent frames of one scene family, deterministic in ``seed``.
 
     Every frame is a new scene of ``family`` seen by a camera of random field of view
@@ -62,10 +98,16 @@ def render_eval_frames(family: str, count: int, width: int, height: int, seed: i
         count: frames to render.
         width, height: frame size in pixels.
         seed: evaluation seed (:data:`EVAL_SEED_BASE` by default in the CLI).
+        wide_world: widen each scene as training's light-field frames are (oblique views,
+            deeper water, over-exposure, vignetting, shade patches), from a random stream of
+            its own: the same scenes, cameras and wave times as without it.
 
     Yields:
         Rendered frames: ``image`` (H, W, 3) uint8 BGR, ``mask`` (H, W) uint8 ground truth,
         ``unlit_bright_objects`` (H, W) bool.
+
+    Raises:
+        ConfigError: ``wide_world`` without the train extra.
     """
     import numpy as np
 
@@ -75,13 +117,37 @@ def render_eval_frames(family: str, count: int, width: int, height: int, seed: i
     from caustic_ros.synth.seabed import SCENE_FAMILIES
 
     family_index = SCENE_FAMILIES.index(family)
+    widen = _widened_scene() if wide_world else None
     for i in range(count):
         rng = np.random.default_rng([seed, family_index, i])
         config = sample_scene_config(family, rng)
         camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(60.0, 90.0)))
         jpeg = int(rng.integers(75, 96)) if rng.random() < 0.7 else None
+        shade_seed = None
+        if widen is not None:
+            config, shade_seed = widen(config, np.random.default_rng([seed, family_index, i, _WIDE_WORLD_STREAM]))
         yield render_frame(config, time_s=float(rng.uniform(0.0, 20.0)), camera=camera,
-                           seed=int(rng.integers(0, 2**31 - 1)), jpeg_quality=jpeg)
+                           seed=int(rng.integers(0, 2**31 - 1)), jpeg_quality=jpeg, shade_seed=shade_seed)
+
+
+def physical_truth(frame: SynthFrame) -> np.ndarray:
+    """``(H, W) bool``: the pixels whose light is at least ``1 + GAIN_THRESHOLD`` times a calm surface's."""
+    from caustic_ros.core.light_field import mask_from_gain
+
+    return mask_from_gain(frame.gain)
+
+
+def unlit_bright_objects(frame: SynthFrame, truth: str) -> np.ndarray:
+    """``(H, W) bool``: the bright objects on which no caustic light falls, by ``truth``'s measure.
+
+    The paper's label: :attr:`SynthFrame.unlit_bright_objects` (no more sunlight than
+    under a calm surface, and outside the label). The physical truth: no more light seen
+    than under a calm surface (gain at most 1); it keeps the unlit pixels next to caustic
+    lines that the label's blur takes in.
+    """
+    if truth == PAPER_LABEL:
+        return frame.unlit_bright_objects
+    return frame.bright_object_mask & (frame.gain <= 1.0)
 
 
 def render_eval_sequence(family: str, index: int, frames: int, width: int, height: int,
@@ -237,10 +303,12 @@ class ScoreTable:
         return next(row.scores for row in self.rows if (row.label, row.method) == (label, method))
 
     def lines(self) -> tuple[str, ...]:
-        """Header, rule, then one line per family and method: F1s and accuracy in %, bright FP share."""
+        """Header, rule, then one line per family and method: each F1 exact and within
+        :data:`~caustic_ros.core.metrics.BOUNDARY_TOLERANCE_PX`, accuracy in %, bright objects flagged."""
         rows = tuple(f"{row.label:<28} {row.method:<14} {100 * row.scores.caustic_f1:>9.2f}% "
-                     f"{100 * row.scores.non_caustic_f1:>14.2f}% {100 * row.scores.accuracy:>8.2f}% "
-                     f"{percent(row.scores.bright_false_positive):>10}" for row in self.rows)
+                     f"{100 * row.scores.caustic_f1_tolerant:>10.2f}% {100 * row.scores.non_caustic_f1:>14.2f}% "
+                     f"{100 * row.scores.non_caustic_f1_tolerant:>10.2f}% {100 * row.scores.accuracy:>8.2f}% "
+                     f"{percent(row.scores.bright_false_positive):>14}" for row in self.rows)
         return (_TABLE_HEADER, "-" * len(_TABLE_HEADER), *rows)
 
     def report(self) -> dict[str, dict[str, dict[str, float]]]:
@@ -262,6 +330,22 @@ def _targets_line(scores: SegmentationScores, bright_flagged: str) -> str:
             f"(got {100 * scores.non_caustic_f1:.2f} %), bright objects flagged <= 5 % (got {bright_flagged})")
 
 
+def _physical_targets_line(scores: SegmentationScores, baseline: SegmentationScores) -> str:
+    return (f"targets (physical truth): caustic F1 >= {100 * MIN_CAUSTIC_F1:g} % (got {100 * scores.caustic_f1:.2f} "
+            f"%), non-caustic F1 >= {100 * MIN_NON_CAUSTIC_F1:g} % (got {100 * scores.non_caustic_f1:.2f} %), unlit "
+            f"bright objects flagged <= {100 * MAX_BRIGHT_FLAGGED:g} % (got {percent(scores.bright_false_positive)}, "
+            f"threshold baseline {percent(baseline.bright_false_positive)})")
+
+
+def _merged(per_family: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """Per-method counts (anything with ``merge``) summed over the families."""
+    totals: dict[str, Any] = {}
+    for counts in per_family.values():
+        for method, count in counts.items():
+            totals.setdefault(method, type(count)()).merge(count)
+    return totals
+
+
 @dataclasses.dataclass(frozen=True)
 class FrameEvaluationConfig:
     """What :class:`FrameEvaluation` renders and how the model runs.
@@ -277,7 +361,9 @@ class FrameEvaluationConfig:
         long_side: longer image side the model runs at, 0 for the frame's own size, None
             for the mask stage's default.
         sliding_window: also score the paper's sliding window.
-        examples: keep image | truth | prediction tiles of the first two frames per family.
+        examples: keep image | reference | truths | predictions | flattened tiles of the
+            first two frames per family.
+        wide_world: render the frames in the widened world (:func:`render_eval_frames`).
     """
 
     model_path: str = ""
@@ -291,6 +377,7 @@ class FrameEvaluationConfig:
     long_side: int | None = None
     sliding_window: bool = False
     examples: bool = False
+    wide_world: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -305,9 +392,13 @@ class FrameEvaluationResult:
         width, height: frame size.
         seed: evaluation seed.
         working_size: ``(w, h)`` the network ran at.
-        table: scores per family and method.
-        examples: contact sheet (image | truth | model overlay | threshold), (H, W, 3)
-            uint8 BGR, or None when not asked for.
+        table: mask scores per family and method against the physical truth.
+        paper_table: the same against the paper's label.
+        flattening: flattened frames against the calm reference, per family and method
+            (:mod:`caustic_ros.evaluation.light_field_evaluation`).
+        wide_world: the frames were rendered in the widened world.
+        examples: contact sheet (image | reference | truths | model overlay | threshold |
+            flattened), (H, W, 3) uint8 BGR, or None when not asked for.
     """
 
     model_path: Path
@@ -319,21 +410,32 @@ class FrameEvaluationResult:
     seed: int
     working_size: tuple[int, int]
     table: ScoreTable
+    paper_table: ScoreTable
+    flattening: FlatteningTable
+    wide_world: bool = False
     examples: np.ndarray | None = dataclasses.field(default=None, compare=False, repr=False)
 
     def lines(self) -> tuple[str, ...]:
-        """The score table and the model's figures against the project's targets."""
-        overall = self.table.scores("all", "model")
-        baseline = self.table.scores("all", "threshold")
-        bright = (f"{100 * overall.bright_false_positive:.1f} %, threshold baseline "
-                  f"{100 * baseline.bright_false_positive:.1f} %")
-        return (*self.table.lines(), _targets_line(overall, bright))
+        """The mask scores against both truths, the model's against the targets, then the flattening."""
+        from caustic_ros.core.light_field import GAIN_THRESHOLD
+
+        return (f"masks against the physical truth (caustic where the light is >= {1 + GAIN_THRESHOLD:g}x a calm "
+                f"surface's):",
+                *self.table.lines(),
+                _physical_targets_line(self.table.scores("all", "model"), self.table.scores("all", "threshold")),
+                "masks against the paper's label (the R-CAUSTIC difference mask):",
+                *self.paper_table.lines(),
+                *self.flattening.lines())
 
     def report(self) -> dict[str, object]:
-        """The figures for JSON."""
+        """The figures for JSON: ``scores`` against the physical truth, ``paper_label_scores``, ``flattening``."""
         return {"model": str(self.model_path), "trained_on": self.trained_on, "families": list(self.families),
                 "frames_per_family": self.frames, "size": [self.width, self.height], "seed": self.seed,
-                "working_size": list(self.working_size), "scores": self.table.report()}
+                "wide_world": self.wide_world, "working_size": list(self.working_size), "truth": PHYSICAL,
+                "scores": self.table.report(), "paper_label_scores": self.paper_table.report(),
+                "targets": {"min_caustic_f1": MIN_CAUSTIC_F1, "min_non_caustic_f1": MIN_NON_CAUSTIC_F1,
+                            "max_bright_flagged": MAX_BRIGHT_FLAGGED, "tolerance_px": BOUNDARY_TOLERANCE_PX},
+                "flattening": self.flattening.report()}
 
 
 class FrameEvaluation:
@@ -344,7 +446,8 @@ class FrameEvaluation:
 
     Raises:
         ModelError: the model cannot be opened.
-        ConfigError: an unknown family, or no family left to evaluate on.
+        ConfigError: an unknown family, no family left to evaluate on, or the widened
+            world without the train extra.
     """
 
     def __init__(self, config: FrameEvaluationConfig) -> None:
@@ -360,43 +463,82 @@ class FrameEvaluation:
                                                           sliding_window=True, inference_long_side=long_side)
         self.families = evaluation_families(self.model.metadata, config.families)
         self.trained_on = self.model.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
+        if config.wide_world:
+            _widened_scene()
 
     def lines(self) -> tuple[str, ...]:
         """What is about to be scored: the model, its training families, the frames and the working size."""
         config = self.config
         working = "x".join(map(str, self.model.working_size(config.width, config.height)))
+        world = ", widened world" if config.wide_world else ""
         return (f"model {self.model.path.name}; trained on: {self.trained_on}",
                 f"evaluating on: {', '.join(self.families)} ({config.frames} frames each, "
-                f"{config.width}x{config.height}, seed {config.seed}); the model runs at {working}")
+                f"{config.width}x{config.height}, seed {config.seed}{world}); the model runs at {working}")
+
+    def _model_gain(self, image: np.ndarray) -> np.ndarray | None:
+        """The model's gain field of ``image``, None for a model that predicts a mask."""
+        import numpy as np
+
+        from caustic_ros.core.light_field import GAIN_RANGE
+
+        if not self.model.predicts_gain:
+            return None
+        # Clipped in log space: an untrained model's log gain can overflow exp.
+        low, high = np.log(np.asarray(GAIN_RANGE, np.float32))
+        return np.exp(np.clip(self.model.log_gain(image), low, high))
 
     def run(self) -> FrameEvaluationResult:
-        """Render every family's frames and score each method on them."""
+        """Render every family's frames, score each method's masks against both truths and flatten them."""
+        from caustic_ros.core.segmentation import mask_from_probability
         from caustic_ros.core.visualize import contact_sheet, overlay_mask
+        from caustic_ros.evaluation.light_field_evaluation import (
+            LOCAL_MEAN,
+            MODEL,
+            FlatteningCounts,
+            FlatteningTable,
+            flattened_views,
+        )
 
         config = self.config
-        totals = {name: ConfusionCounts() for name in self.methods}
-        per_family: dict[str, dict[str, ConfusionCounts]] = {}
+        truths = (PHYSICAL, PAPER_LABEL)
+        counts: dict[str, dict[str, dict[str, ConfusionCounts]]] = {truth: {} for truth in truths}
+        flattening: dict[str, dict[str, FlatteningCounts]] = {}
         example_rows = []
         for family in self.families:
-            per_family[family] = {name: ConfusionCounts() for name in self.methods}
-            frames = render_eval_frames(family, config.frames, config.width, config.height, config.seed)
+            for truth in truths:
+                counts[truth][family] = {name: ConfusionCounts() for name in self.methods}
+            flattening[family] = {}
+            frames = render_eval_frames(family, config.frames, config.width, config.height, config.seed,
+                                        wide_world=config.wide_world)
             for index, frame in enumerate(frames):
                 # The brightness baseline has no probability scale of its own to tune.
-                predictions = {name: score_frame(segmenter, frame, per_family[family][name],
-                                                 config.threshold if name != "threshold" else 0.5)
+                predictions = {name: mask_from_probability(segmenter.probability(frame.image),
+                                                           config.threshold if name != "threshold" else 0.5)
                                for name, segmenter in self.methods.items()}
+                physical = physical_truth(frame)
+                for truth, mask in ((PHYSICAL, physical), (PAPER_LABEL, frame.mask)):
+                    objects = unlit_bright_objects(frame, truth)
+                    for name, predicted in predictions.items():
+                        counts[truth][family][name].add(predicted, mask, objects)
+                views = flattened_views(frame.image, frame.gain, self._model_gain(frame.image))
+                for method, view in views.items():
+                    flattening[family].setdefault(method, FlatteningCounts()).add(view, frame.image, frame.reference,
+                                                                                  physical)
                 if config.examples and index < 2:
-                    example_rows.append([frame.image, frame.mask, overlay_mask(frame.image, predictions["model"]),
-                                         predictions["threshold"]])
-            for name in self.methods:
-                totals[name].merge(per_family[family][name])
-        examples = (contact_sheet(example_rows, titles=["image", "ground truth", "model overlay", "threshold"])
-                    if config.examples else None)
+                    example_rows.append([frame.image, frame.reference, physical.astype("uint8") * 255, frame.mask,
+                                         overlay_mask(frame.image, predictions["model"]), predictions["threshold"],
+                                         *([views[MODEL]] if MODEL in views else []), views[LOCAL_MEAN]])
+        titles = ["image", "calm reference", "physical truth", "paper label", "model overlay", "threshold",
+                  *(["flattened: model"] if self.model.predicts_gain else []), "flattened: local mean"]
+        examples = contact_sheet(example_rows, titles=titles) if config.examples else None
+        tables = {truth: ScoreTable.from_counts(counts[truth], _merged(counts[truth])) for truth in truths}
         return FrameEvaluationResult(
             model_path=self.model.path, trained_on=self.trained_on, families=self.families, frames=config.frames,
             width=config.width, height=config.height, seed=config.seed,
             working_size=self.model.working_size(config.width, config.height),
-            table=ScoreTable.from_counts(per_family, totals), examples=examples)
+            table=tables[PHYSICAL], paper_table=tables[PAPER_LABEL],
+            flattening=FlatteningTable.from_counts(flattening, _merged(flattening)), wide_world=config.wide_world,
+            examples=examples)
 
 
 @dataclasses.dataclass(frozen=True)

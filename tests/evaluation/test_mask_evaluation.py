@@ -60,7 +60,7 @@ def test_the_score_table_lists_each_family_then_all_and_reports_the_same_figures
     table = ScoreTable.from_counts({"pebbles": {"model": counts}}, {"model": counts})
     lines = table.lines()
     assert lines[0].startswith("families") and set(lines[1]) == {"-"} and len(lines[1]) == len(lines[0])
-    assert lines[2].split() == ["pebbles", "model", "100.00%", "100.00%", "100.00%", "-"]
+    assert lines[2].split() == ["pebbles", "model", *["100.00%"] * 5, "-"]  # both F1s exact and within 1 px
     assert lines[3].split()[0] == "all"
     report = table.report()
     assert set(report) == {"pebbles", "all"} and report["all"]["model"]["accuracy"] == 1.0
@@ -79,10 +79,10 @@ def test_a_frame_evaluation_scores_model_and_threshold_on_the_same_frames(bright
     result = evaluation.run()
     assert result.working_size == (96, 72) and result.examples is not None and result.examples.ndim == 3
     report = result.report()
-    assert list(report) == ["model", "trained_on", "families", "frames_per_family", "size", "seed", "working_size",
-                            "scores"]
+    assert list(report) == ["model", "trained_on", "families", "frames_per_family", "size", "seed", "wide_world",
+                            "working_size", "truth", "scores", "paper_label_scores", "targets", "flattening"]
     assert set(report["scores"]) == {"boulders", "all"} and set(report["scores"]["all"]) == {"model", "threshold"}
-    assert result.lines()[-1].startswith("targets: caustic F1 >= 90 %")
+    assert any(line.startswith("targets (physical truth): caustic F1 >= 85 %") for line in result.lines())
 
 
 def test_cross_family_trains_only_the_chosen_splits_and_scores_their_test_families(brightness_model: Any,
