@@ -1,11 +1,13 @@
-"""``caustic-ros eval``: segmentation quality on held-out synthetic scenes (paper Table 1 metrics);
+"""``caustic-ros eval``: segmentation quality on held-out synthetic scenes (paper Table 1 metrics,
+against the physical truth and the paper's label) and how well their caustic light flattens;
 ``--features`` and ``--odometry``: the stereo stages on held-out synthetic stereo sequences;
 ``--correction``: the keyframe corrector on held-out synthetic stereo sequences.
 
 Scenes are rendered from seeds of their own (``--seed``) in families the model was not
 trained on (read from the model's metadata, ``caustic_ros.train_families``), so the
 numbers measure generalisation to unseen seabeds, not memory of the training set. The
-evaluation itself lives in :mod:`caustic_ros.evaluation.mask_evaluation` (masks) and
+evaluation itself lives in :mod:`caustic_ros.evaluation.mask_evaluation` (masks; the
+flattening in :mod:`caustic_ros.evaluation.light_field_evaluation`) and
 :mod:`caustic_ros.evaluation.stereo_evaluation` (features, odometry) and
 :mod:`caustic_ros.evaluation.correction_evaluation` (correction); this module parses, prints
 and writes.
@@ -33,7 +35,8 @@ if TYPE_CHECKING:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "eval", help="caustic F1, non-caustic F1, accuracy on held-out synthetic scenes; --features, --odometry: "
+        "eval", help="caustic F1, non-caustic F1, accuracy on held-out synthetic scenes (physical truth and paper "
+                     "label) and their flattening against the calm reference; --features, --odometry: "
                      "the stereo stages on held-out synthetic stereo sequences; --correction: the keyframe corrector")
     parser.add_argument("--model", default="", help="ONNX model (default: the shipped one)")
     parser.add_argument("--families", default="", help="comma-separated scene families "
@@ -47,7 +50,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="run the model at this longer image side, 0 = the frame's own size "
                              "(default: the mask stage's default)")
     parser.add_argument("--sliding-window", action="store_true", help="also score the paper's sliding window")
-    parser.add_argument("--examples", type=Path, default=None, help="write image | truth | prediction PNGs here")
+    parser.add_argument("--wide-world", action="store_true",
+                        help="render the frames in the widened world of light-field training: oblique views, deeper "
+                             "water, over-exposure, vignetting, shade patches (needs the train extra)")
+    parser.add_argument("--examples", type=Path, default=None,
+                        help="write image | reference | truths | prediction | flattened PNGs here")
     parser.add_argument("--json", type=Path, default=None, help="also write the scores here")
     parser.add_argument("--video", action="store_true",
                         help="score a video model (--model, see caustic-ros train --arch causticnet_video): each "
@@ -219,6 +226,10 @@ def run(args: argparse.Namespace) -> int:
         msg = ("--correction evaluates the keyframe corrector; run --features/--odometry, --video or --cross-family "
                "on their own")
         raise ConfigError(msg)
+    if args.wide_world and (stereo or args.correction or args.video or args.cross_family):
+        msg = ("--wide-world renders the frame evaluation's frames; run it without --features/--odometry, "
+               "--correction, --video or --cross-family")
+        raise ConfigError(msg)
     if args.correction:
         return run_correction(args)
     if stereo:
@@ -230,7 +241,7 @@ def run(args: argparse.Namespace) -> int:
     evaluation = FrameEvaluation(FrameEvaluationConfig(
         model_path=args.model, families=_families(args), frames=args.frames, width=width, height=height,
         seed=args.seed, threshold=args.threshold, threads=args.threads, long_side=args.long_side,
-        sliding_window=args.sliding_window, examples=bool(args.examples)))
+        sliding_window=args.sliding_window, examples=bool(args.examples), wide_world=args.wide_world))
     _print_lines(evaluation.lines())
     result = evaluation.run()
     _print_lines(result.lines())
