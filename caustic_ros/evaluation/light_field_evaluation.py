@@ -18,8 +18,8 @@ Luminance: display-encoded grey (Rec. 601 weights on the encoded values, as the
 corrector's figures) for the residual and the fidelity, linear light for the error ratio:
 the conventions that come nearest the baseline figures first measured (as it is 0.45-0.53
 / 0.77-0.86 / 1.0, the local mean 0.08 / 0.83-0.88 / 0.55). On the default evaluation
-frames of seagrass / boulders (12 each, 640x480): residual in display grey 0.65 / 0.65 as
-it is and 0.14 / 0.17 for the local mean, in linear light 0.98 and 0.48-0.49 (every pixel
+frames of seagrass / boulders (12 each, 640x480): residual in display grey 0.64 / 0.64 as
+it is and 0.13 / 0.17 for the local mean, in linear light 0.98 and 0.48-0.49 (every pixel
 of ``G >= 1.3`` is over 1.25x its calm light before noise); fidelity in display grey
 0.59 / 0.69 and 0.62 / 0.72, in linear light 0.56 / 0.63 and 0.59 / 0.68 (both lower than
 first measured, display grey the nearer); error ratio of the local mean in linear light
