@@ -17,6 +17,7 @@ at depth ``d`` finds its irradiance at ``(X, Y) - d * chief_offset`` of the leve
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -29,6 +30,9 @@ from caustic_ros.synth.waves import SurfaceSlopes
 WATER_INDEX_BGR: tuple[float, float, float] = (1.340, 1.335, 1.331)
 #: Angular diameter of the sun's disc.
 SUN_ANGULAR_DIAMETER_DEG = 0.53
+#: Pixel footprints (in tile cells) above which :meth:`CausticField.sample` mip-maps: at
+#: nadir views of 320-1280 px frames a pixel covers 0.5-2 cells, and those stay point-sampled.
+MIP_START_TEXELS = 2.0
 
 
 @dataclass(frozen=True)
@@ -92,14 +96,22 @@ class CausticField:
     texel_m: float
     chief_offset: np.ndarray
     underwater_sun: np.ndarray
+    #: Halved-resolution copies of ``tiles`` by mip level, made when first sampled.
+    _mips: dict[int, np.ndarray] = dataclasses.field(default_factory=dict, compare=False, repr=False)
 
-    def sample(self, x_m: np.ndarray, y_m: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+    def sample(self, x_m: np.ndarray, y_m: np.ndarray, depth_m: np.ndarray,
+               footprint_texels: np.ndarray | None = None) -> np.ndarray:
         """Irradiance at seabed points.
 
         Args:
             x_m: ``(H, W) float32`` world x of the points.
             y_m: ``(H, W) float32`` world y.
             depth_m: ``(H, W) float32`` water depth above each point.
+            footprint_texels: ``(H, W)`` the seabed width one pixel sees, in tile cells, or
+                None. Where it exceeds :data:`MIP_START_TEXELS` the field is read from
+                coarser copies (mip-mapping), as a pixel integrates the light over its
+                footprint: a far, oblique view sees faint, blurred caustics, not the
+                aliased speckle of point samples.
 
         Returns:
             ``(H, W, 3) float32`` BGR irradiance relative to a calm surface; depths are
@@ -107,18 +119,53 @@ class CausticField:
         """
         u = ((x_m - depth_m * self.chief_offset[0]) / self.texel_m).astype(np.float32)
         v = ((y_m - depth_m * self.chief_offset[1]) / self.texel_m).astype(np.float32)
+        lod = None
+        if footprint_texels is not None:
+            lod = np.log2(np.maximum(np.asarray(footprint_texels, np.float32) / np.float32(MIP_START_TEXELS), 1.0))
+            lod = np.minimum(lod, np.float32(self._max_mip()))
+            if not lod.any():
+                lod = None
+        if lod is None:
+            return self._sample_level(self.tiles, u, v, depth_m)
+        result = np.zeros((*x_m.shape, 3), np.float32)
+        for level in range(int(np.ceil(float(lod.max()))) + 1):
+            weight = np.maximum(1.0 - np.abs(lod - np.float32(level)), 0.0)
+            if not weight.any():
+                continue
+            scale = np.float32(0.5**level)
+            result += self._sample_level(self._mip(level), u * scale, v * scale, depth_m) * weight[..., None]
+        return result
+
+    def _sample_level(self, tiles: np.ndarray, u: np.ndarray, v: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
         levels = self.depths_m
         if len(levels) == 1:
-            return cv2.remap(self.tiles[0], u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            return cv2.remap(tiles[0], u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
         position = np.interp(depth_m, levels, np.arange(len(levels))).astype(np.float32)
-        result = np.zeros((*x_m.shape, 3), np.float32)
+        result = np.zeros((*u.shape, 3), np.float32)
         for index in range(len(levels)):
             weight = np.maximum(1.0 - np.abs(position - index), 0.0)
             if not weight.any():
                 continue
-            sampled = cv2.remap(self.tiles[index], u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            sampled = cv2.remap(tiles[index], u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
             result += sampled * weight[..., None]
         return result
+
+    def _max_mip(self) -> int:
+        return max(0, int(np.log2(self.tiles.shape[1])) - 3)
+
+    def _mip(self, level: int) -> np.ndarray:
+        """``tiles`` halved ``level`` times, periodic (a wrapped border before each pyrDown)."""
+        if level == 0:
+            return self.tiles
+        if level not in self._mips:
+            finer = self._mip(level - 1)
+            pad = 4
+            coarser = []
+            for tile in finer:
+                wrapped = np.pad(tile, ((pad, pad), (pad, pad), (0, 0)), mode="wrap")
+                coarser.append(cv2.pyrDown(wrapped)[pad // 2:-(pad // 2), pad // 2:-(pad // 2)])
+            self._mips[level] = np.stack(coarser).astype(np.float32)
+        return self._mips[level]
 
 
 def _splat_periodic(u: np.ndarray, v: np.ndarray, bins: int) -> np.ndarray:

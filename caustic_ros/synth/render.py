@@ -299,7 +299,10 @@ def render_frame(config: SceneConfig, *, time_s: float, camera: PinholeCamera, p
     if calm_surface:
         irradiance = np.ones(local_depth.shape + (3,), np.float32)
     else:
-        irradiance = field.sample(hits.x, hits.y, local_depth)
+        # A pixel sees a seabed patch of about its range / fx, stretched by the grazing angle.
+        grazing = np.maximum(-rays_world[..., 2] / np.linalg.norm(rays_world, axis=-1), np.float32(0.1))
+        footprint = hits.path_length / np.float32(camera.fx) / grazing / np.float32(field.texel_m)
+        irradiance = field.sample(hits.x, hits.y, local_depth, footprint_texels=footprint)
     image_linear = radiance(irradiance)
     luma = np.asarray([0.114, 0.587, 0.299], np.float32)
     gain = (image_linear @ luma) / np.maximum(reference_linear @ luma, np.float32(1e-9))

@@ -120,3 +120,45 @@ def test_unlit_bright_objects_leave_out_object_pixels_that_caustic_light_reaches
         missed_light += int(np.count_nonzero(frame.bright_object_mask & (frame.mask == 0) & ~unlit))
     assert unlit_total > 0
     assert missed_light > 0
+
+
+def test_the_gain_is_the_seen_light_over_the_calm_light() -> None:
+    config = _config("sand_ripples")
+    frame = render_frame(config, time_s=2.0, camera=CAMERA, seed=1)
+    calm = render_frame(config, time_s=2.0, camera=CAMERA, seed=1, calm_surface=True)
+    assert np.allclose(calm.gain, 1.0, atol=1e-5)
+    assert frame.gain.dtype == np.float32 and frame.gain.shape == (120, 160)
+    # Sky light and the water column dilute the sun's own (green) gain.
+    lit = frame.irradiance > 1.0
+    assert frame.gain[lit].mean() < frame.irradiance[lit].mean()
+    assert (frame.gain >= 1.3).mean() > 0.05 and (frame.gain < 1.0).mean() > 0.3
+
+
+def test_shade_keeps_the_caustics_off_and_the_horizon_is_open_water() -> None:
+    import dataclasses
+
+    config = _config("sand_ripples")
+    sunny = render_frame(config, time_s=2.0, camera=CAMERA, seed=1)
+    shaded = render_frame(config, time_s=2.0, camera=CAMERA, seed=1, shade_seed=3)
+    assert (shaded.gain >= 1.3).mean() < (sunny.gain >= 1.3).mean()
+    level = render_frame(dataclasses.replace(config, camera_tilt_deg=90.0), time_s=2.0, camera=CAMERA, seed=1)
+    upper = level.gain[:50]
+    assert np.allclose(upper, 1.0, atol=1e-3)  # above the horizon: no seabed, no caustics
+    assert level.image[:50].std() < level.image[70:].std()
+
+
+def test_far_oblique_seabed_shows_blurred_caustics_of_the_same_mean_light() -> None:
+    from caustic_ros.synth.render import cached_caustic_field
+
+    config = _config("sand_ripples")
+    field = cached_caustic_field(config, 2.0)
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 5, (60, 60)).astype(np.float32)
+    y = rng.uniform(0, 5, (60, 60)).astype(np.float32)
+    depth = np.full((60, 60), config.water_depth_m, np.float32)
+    point = field.sample(x, y, depth)[..., 1]
+    near = field.sample(x, y, depth, footprint_texels=np.ones_like(x))[..., 1]
+    far = field.sample(x, y, depth, footprint_texels=np.full_like(x, 40.0))[..., 1]
+    assert np.array_equal(point, near)  # small footprints are point-sampled as before
+    assert far.std() < 0.5 * point.std()
+    assert abs(far.mean() - 1.0) < 0.1 and abs(point.mean() - 1.0) < 0.2
