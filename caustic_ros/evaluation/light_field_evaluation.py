@@ -46,7 +46,7 @@ from collections.abc import Mapping
 import cv2
 import numpy as np
 
-from caustic_ros.core.light_field import flattened, local_mean_flattened, luminance, to_linear
+from caustic_ros.core.light_field import flattened, local_mean_flattened, luminance, refined_gain, to_linear
 from caustic_ros.evaluation.report import format_table
 
 #: A true caustic pixel is still lit when its flattened luminance is at least this times the reference's.
@@ -175,12 +175,13 @@ def flattened_views(image: np.ndarray, true_gain: np.ndarray, model_gain: np.nda
     Args:
         image: ``(H, W, 3)`` display-encoded BGR (uint8 or uint16).
         true_gain: ``(H, W)`` the renderer's gain field.
-        model_gain: ``(H, W)`` a light-field model's gain field (``exp`` of its log gain);
-            None leaves the ``model`` entry out.
+        model_gain: ``(H, W)`` a light-field model's gain field (``exp`` of its log gain),
+            refined as the mask stage refines it before flattening; None leaves the
+            ``model`` entry out.
     """
     views = {AS_IS: image, LOCAL_MEAN: local_mean_flattened(image)}
     if model_gain is not None:
-        views[MODEL] = flattened(image, model_gain)
+        views[MODEL] = flattened(image, refined_gain(image, model_gain))
     views[TRUE_GAIN] = flattened(image, true_gain)
     return views
 

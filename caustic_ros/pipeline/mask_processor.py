@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from caustic_ros.core.image_format import to_bgr8
-from caustic_ros.core.light_field import GAIN_THRESHOLD, flattened, gain_confidence
+from caustic_ros.core.light_field import GAIN_THRESHOLD, flattened, gain_confidence, refined_gain
 from caustic_ros.core.segmentation import (
     DEFAULT_INFERENCE_LONG_SIDE,
     OnnxSegmenter,
@@ -95,8 +95,9 @@ class MaskResult:
     #: A light-field model's caustic gain at the image's size, ``(H, W) float32`` (1 = calm);
     #: None for mask-only models.
     gain: np.ndarray | None = None
-    #: The frame with the gain divided out (:func:`~caustic_ros.core.light_field.flattened`),
-    #: the input's layout and dtype, where ``publish_flattened``; else None.
+    #: The frame with the gain (refined against the frame's edges,
+    #: :func:`~caustic_ros.core.light_field.refined_gain`) divided out, the input's layout and
+    #: dtype, where ``publish_flattened``; else None.
     flattened: np.ndarray | None = None
 
     @property
@@ -233,7 +234,8 @@ class MaskProcessor:
         if self.predicts_gain:
             gain = np.exp(log_gain).astype(np.float32)
             if self.config.publish_flattened:
-                field = flattened(image if image.dtype in (np.uint8, np.uint16) else to_bgr8(image), gain)
+                source = image if image.dtype in (np.uint8, np.uint16) else to_bgr8(image)
+                field = flattened(source, refined_gain(source, gain))
         return MaskResult(mask=mask, probability=prob8, seconds=time.perf_counter() - start, reference_frames=depth,
                           reference=reference, inverted=self.config.invert_mask, gain=gain, flattened=field)
 

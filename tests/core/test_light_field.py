@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -88,3 +89,21 @@ def test_a_field_of_another_size_or_a_float_image_is_refused() -> None:
         flattened(np.zeros((10, 10, 3), np.uint8), np.full((10, 10), np.nan, np.float32))
     with pytest.raises(ImageEncodingError, match="uint8 or uint16"):
         flattened(np.zeros((10, 10, 3), np.float32), np.ones((10, 10), np.float32))
+
+
+def test_refining_keeps_a_flat_field_flat_and_snaps_a_blurred_edge_to_the_frame() -> None:
+    from caustic_ros.core.light_field import refined_gain
+
+    rng = np.random.default_rng(1)
+    seabed = rng.integers(60, 200, (40, 60, 3), dtype=np.uint8)  # textured, calm light
+    assert np.allclose(refined_gain(seabed, np.ones((40, 60), np.float32)), 1.0, atol=1e-3)
+    # A caustic line doubles the light of columns 28..31; the predicted field has it blurred.
+    lit = np.full((40, 60), 1.0, np.float32)
+    lit[:, 28:32] = 2.0
+    frame = flattened(np.full((40, 60, 3), 100, np.uint8), 1.0 / lit)  # the frame as the camera saw it
+    blurred = cv2.GaussianBlur(lit, (0, 0), 1.0)
+    refined = refined_gain(frame, blurred)
+    # The step moves onto the frame's own edge (between columns 27 and 28).
+    step_refined, step_blurred = refined[:, 28] - refined[:, 27], blurred[:, 28] - blurred[:, 27]
+    assert (step_refined > 1.3 * step_blurred).all()
+    assert np.allclose(refined[:, :10], 1.0, atol=0.02) and np.allclose(refined[:, -10:], 1.0, atol=0.02)
