@@ -10,7 +10,7 @@ seabeds rather than memory of the training set. Three evaluations:
   the paper's label (the R-CAUSTIC difference mask); and how well the frames flatten
   (:mod:`caustic_ros.evaluation.light_field_evaluation`), by the model's gain field when it
   predicts one; ``wide_world`` renders them in the widened world of training
-  (:func:`caustic_ros.train.data.widened_scene`);
+  (:func:`caustic_ros.synth.scene.widened_scene`);
 - :class:`VideoEvaluation`: moving-camera sequences at 10 Hz through the mask processor,
   each frame with its temporal reference, next to the shipped single-image model;
 - :func:`evaluate_cross_family`: one model trained per split of families (paper Table 1
@@ -70,22 +70,6 @@ _TABLE_HEADER = (f"{'families':<28} {'method':<14} {'caustic F1':>10} {_TOLERANT
                  f"{_TOLERANT:>11} {'accuracy':>9} {'bright flagged':>14}")
 
 
-def _widened_scene() -> Callable[[Any, Any], tuple[Any, int | None]]:
-    """:func:`caustic_ros.train.data.widened_scene`, the one definition of the widened world.
-
-    Raises:
-        ConfigError: the train extra (torch) is not installed.
-    """
-    from caustic_ros.errors import ConfigError
-
-    try:
-        from caustic_ros.train.data import widened_scene
-    except ImportError as exc:
-        msg = f"the widened world needs the train extra ({exc.name} missing)"
-        raise ConfigError(msg) from None
-    return widened_scene
-
-
 def render_eval_frames(family: str, count: int, width: int, height: int, seed: int, *,
                        wide_world: bool = False) -> Iterator[SynthFrame]:
     """Render ``count`` independent frames of one scene family, deterministic in ``seed``.
@@ -117,7 +101,9 @@ def render_eval_frames(family: str, count: int, width: int, height: int, seed: i
     from caustic_ros.synth.seabed import SCENE_FAMILIES
 
     family_index = SCENE_FAMILIES.index(family)
-    widen = _widened_scene() if wide_world else None
+    from caustic_ros.synth.scene import widened_scene
+
+    widen = widened_scene if wide_world else None
     for i in range(count):
         rng = np.random.default_rng([seed, family_index, i])
         config = sample_scene_config(family, rng)
@@ -463,8 +449,6 @@ class FrameEvaluation:
                                                           sliding_window=True, inference_long_side=long_side)
         self.families = evaluation_families(self.model.metadata, config.families)
         self.trained_on = self.model.metadata.get(TRAIN_FAMILIES_KEY, "unknown")
-        if config.wide_world:
-            _widened_scene()
 
     def lines(self) -> tuple[str, ...]:
         """What is about to be scored: the model, its training families, the frames and the working size."""

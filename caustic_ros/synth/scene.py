@@ -9,6 +9,7 @@ the sampler ties the wave band to the depth: shallow scenes get short, focused w
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -151,3 +152,28 @@ def sample_scene_config(family: str, rng: np.random.Generator, *, depth_range_m:
                        seabed=SeabedSpec(family=family, seed=seed, texel_m=texel, texels=seabed_texels),
                        water=water, sensor=sensor, caustic_bins=512, camera_altitude_m=altitude,
                        camera_tilt_deg=float(rng.uniform(0.0, 20.0)))
+
+
+def widened_scene(config: SceneConfig, rng: np.random.Generator) -> tuple[SceneConfig, int | None]:
+    """``config`` moved towards what real dive footage shows, and a shade seed (or None).
+
+    One draw each, per scene: a third of the scenes are seen obliquely (30-65 degrees from
+    nadir, the water column and its veiling light in the upper frame); a quarter lie in
+    deeper water (3-6 m: softer, fainter caustics); a quarter are over-exposed (caustic
+    cores clip); vignetting spans 0.05-0.6; and half have patches of shade on the seabed
+    (no direct sun there, so no caustics, next to sunlit sand).
+    """
+    replace: dict[str, object] = {}
+    if rng.random() < 1.0 / 3.0:
+        replace["camera_tilt_deg"] = float(rng.uniform(30.0, 65.0))
+    if rng.random() < 0.25:
+        deeper = float(rng.uniform(3.0, 6.0))
+        replace["water_depth_m"] = deeper
+        replace["camera_altitude_m"] = float(min(config.camera_altitude_m * deeper / config.water_depth_m,
+                                                 deeper - 0.3))
+    sensor = dataclasses.replace(config.sensor, vignetting=float(rng.uniform(0.05, 0.6)))
+    if rng.random() < 0.25:
+        sensor = dataclasses.replace(sensor, exposure_target=float(rng.uniform(0.55, 0.75)))
+    replace["sensor"] = sensor
+    shade_seed = int(rng.integers(2**31)) if rng.random() < 0.5 else None
+    return dataclasses.replace(config, **replace), shade_seed

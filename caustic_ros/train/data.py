@@ -27,7 +27,6 @@ from caustic_ros.train.augment import AugmentConfig, augmented_patch
 
 if TYPE_CHECKING:
     from caustic_ros.synth.render import SynthFrame
-    from caustic_ros.synth.scene import SceneConfig
 
 #: Path of in-memory synthetic samples, which have no file.
 _NO_PATH = Path()
@@ -255,7 +254,8 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
 
     With ``light_field`` the frames carry their gain field and the physical mask (gain at
     least :data:`~caustic_ros.core.light_field.GAIN_THRESHOLD` above calm) instead of the
-    paper's label, and the world is widened towards real water (:func:`widened_scene`).
+    paper's label, and the world is widened towards real water
+    (:func:`~caustic_ros.synth.scene.widened_scene`).
 
     Args:
         families: scene families (:data:`caustic_ros.synth.seabed.SCENE_FAMILIES`).
@@ -269,7 +269,7 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
     """
     from caustic_ros.synth.camera import PinholeCamera
     from caustic_ros.synth.render import nominal_pose, render_frame
-    from caustic_ros.synth.scene import sample_scene_config
+    from caustic_ros.synth.scene import sample_scene_config, widened_scene
 
     width, height = size
     rng = np.random.default_rng([seed, 0x5E7])
@@ -301,31 +301,6 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
         if progress:
             progress(index + 1, count)
     return images
-
-
-def widened_scene(config: SceneConfig, rng: np.random.Generator) -> tuple[SceneConfig, int | None]:
-    """``config`` moved towards what real dive footage shows, and a shade seed (or None).
-
-    One draw each, per scene: a third of the scenes are seen obliquely (30-65 degrees from
-    nadir, the water column and its veiling light in the upper frame); a quarter lie in
-    deeper water (3-6 m: softer, fainter caustics); a quarter are over-exposed (caustic
-    cores clip); vignetting spans 0.05-0.6; and half have patches of shade on the seabed
-    (no direct sun there, so no caustics, next to sunlit sand).
-    """
-    replace: dict[str, object] = {}
-    if rng.random() < 1.0 / 3.0:
-        replace["camera_tilt_deg"] = float(rng.uniform(30.0, 65.0))
-    if rng.random() < 0.25:
-        deeper = float(rng.uniform(3.0, 6.0))
-        replace["water_depth_m"] = deeper
-        replace["camera_altitude_m"] = float(min(config.camera_altitude_m * deeper / config.water_depth_m,
-                                                 deeper - 0.3))
-    sensor = dataclasses.replace(config.sensor, vignetting=float(rng.uniform(0.05, 0.6)))
-    if rng.random() < 0.25:
-        sensor = dataclasses.replace(sensor, exposure_target=float(rng.uniform(0.55, 0.75)))
-    replace["sensor"] = sensor
-    shade_seed = int(rng.integers(2**31)) if rng.random() < 0.5 else None
-    return dataclasses.replace(config, **replace), shade_seed
 
 
 def render_synthetic_sequences(families: Sequence[str], count: int, *, size: tuple[int, int], seed: int,
