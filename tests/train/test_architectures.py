@@ -32,7 +32,17 @@ def test_light_architectures_return_one_logit_per_pixel(name: str) -> None:
     output = _forward(name, 64, 64)
     assert output.shape == (1, 1, 64, 64)
     assert torch.isfinite(output).all()
-    assert architecture_info(name).output == "probability"
+    assert architecture_info(name).output == ("log_gain" if name == "causticnet_gain" else "probability")
+
+
+def test_a_light_field_network_reads_its_log_gain_as_the_mask_logit_at_the_threshold() -> None:
+    import math
+
+    log_gain = torch.tensor([[[[math.log(1.3), math.log(2.0), 0.0]]]])
+    logit = caustic_logit(log_gain, "log_gain")
+    assert abs(float(logit[0, 0, 0, 0])) < 1e-5
+    assert float(logit[0, 0, 0, 1]) > 0 > float(logit[0, 0, 0, 2])
+    assert architecture_info("causticnet_gain").size_multiple == 8
 
 
 @pytest.mark.slow

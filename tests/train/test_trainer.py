@@ -120,3 +120,26 @@ def test_validation_scores_bright_objects_where_the_images_know_them(toy_dataset
             negatives += int((batch.masks < 0.5).sum())
     assert negatives > 0
     assert scored.bright_false_positive == pytest.approx(flagged / negatives)
+
+
+def test_a_light_field_network_learns_the_gain_and_exports_it(tmp_path: Path) -> None:
+    from caustic_ros.core.light_field import GAIN_THRESHOLD
+    from caustic_ros.train.data import random_batch, render_synthetic_images
+
+    images = render_synthetic_images(("sand_ripples",), 4, size=(96, 72), seed=3, light_field=True)
+    assert all(image.gain is not None for image in images)
+    # The label is physical: the mask is where the light reaches 1.3x the calm light.
+    assert all(np.array_equal(image.mask, image.gain >= 1.0 + GAIN_THRESHOLD) for image in images)
+    batch = random_batch(images, batch_size=4, patch_size=64, rng=np.random.default_rng(0), augment=AugmentConfig())
+    assert batch.gain is not None and batch.gain.shape == (4, 1, 64, 64)
+    # one geometric transform for image, mask and gain: the mask is still the thresholded gain
+    assert bool(((batch.gain >= 1.0 + GAIN_THRESHOLD) == (batch.masks > 0.5)).float().mean() > 0.97)
+    config = TrainConfig(**{**TINY, "architecture": "causticnet_gain"})
+    result = train(config, images[:3], images[3:], augment=AugmentConfig.none())
+    losses = [entry.train_loss for entry in result.history]
+    assert losses[-1] < losses[0]
+    path = export_onnx(result.model, tmp_path / "gain.onnx", contract=architecture_info("causticnet_gain").contract())
+    segmenter = OnnxSegmenter(path, threads=1, inference_long_side=0)
+    assert segmenter.predicts_gain and segmenter.contract.size_multiple == 8
+    log_gain = segmenter.log_gain(images[3].image)
+    assert log_gain.shape == images[3].mask.shape and np.isfinite(log_gain).all()
