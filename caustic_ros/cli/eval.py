@@ -67,6 +67,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--odometry", action="store_true",
                         help="the stereo odometry instead of the masks: ATE and RPE on moving sequences for the "
                              "caustic-free references, the caustic frames unmasked and with the model's masks")
+    parser.add_argument("--feature-flatten", action="store_true",
+                        help="with --features/--odometry: the features divide the light-field model's caustic gain "
+                             "out instead of normalising by the local mean (the feature_flatten parameter)")
     parser.add_argument("--correction", action="store_true",
                         help="the keyframe corrector instead of the masks: residual caustic light, fidelity and "
                              "untouched pixels of a left keyframe corrected from earlier left and right keyframes, "
@@ -179,7 +182,7 @@ def run_stereo(args: argparse.Namespace) -> int:
         features=args.features, odometry=args.odometry, families=_families(args),
         sequences=DEFAULT_SEQUENCES if args.sequences is None else args.sequences,
         seconds=DEFAULT_SECONDS if args.seconds is None else args.seconds, size=args.size, seed=args.seed,
-        model_path=args.model, threads=args.threads))
+        model_path=args.model, threads=args.threads, feature_flatten=args.feature_flatten))
     _print_lines(evaluation.lines())
     result = evaluation.run(announce=lambda line: print(line, flush=True))
     _print_lines(result.lines())

@@ -193,7 +193,8 @@ class StereoEvaluation:
         parts = [name for name, on in (("features", config.features), ("odometry", config.odometry)) if on]
         return (f"model {self.model_name}; trained on: {self.trained_on}",
                 f"stereo evaluation ({', '.join(parts)}) on: {', '.join(self.families)}; {config.sequences} "
-                f"sequences per family, {config.seconds:g} s at 10 Hz, {width}x{height}, seeds from {config.seed}",)
+                f"sequences per family, {config.seconds:g} s at 10 Hz, {width}x{height}, seeds from {config.seed}; "
+                f"features {'flatten the light field' if config.feature_flatten else 'normalise by the local mean'}",)
 
     def moving_sequences(self) -> list[StereoSequence]:
         """The moving sequences, family by family."""
