@@ -142,3 +142,29 @@ def _tolerant_f1(correct: int, predicted: int, found: int, true: int) -> float:
         return 0.0
     precision, recall = correct / predicted, found / true
     return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+
+
+#: Gaussian sigmas (px) of the band-pass that fidelity figures compare: fine texture, not light.
+BAND_SIGMAS_PX = (1.0, 4.0)
+
+
+def band_pass(grey: np.ndarray) -> np.ndarray:
+    """``(H, W) float32``: Gaussian :data:`BAND_SIGMAS_PX` [0] minus Gaussian [1] of a luminance plane."""
+    fine, coarse = BAND_SIGMAS_PX
+    plane = np.asarray(grey, np.float32)
+    return cv2.GaussianBlur(plane, (0, 0), fine) - cv2.GaussianBlur(plane, (0, 0), coarse)
+
+
+def band_pass_correlation(grey: np.ndarray, reference_grey: np.ndarray, inside: np.ndarray) -> float:
+    """Pearson correlation of the :func:`band_pass` of two luminance planes over ``inside``'s
+    pixels: how well fine texture survived, whatever the light's level. NaN with fewer than
+    two pixels or a flat band."""
+    inside = np.asarray(inside, bool)
+    if np.count_nonzero(inside) < 2:
+        return float("nan")
+    a = band_pass(grey)[inside].astype(np.float64)
+    b = band_pass(reference_grey)[inside].astype(np.float64)
+    a -= a.mean()
+    b -= b.mean()
+    norm = float(np.sqrt(float(a @ a) * float(b @ b)))
+    return float(a @ b) / norm if norm > 0 else float("nan")

@@ -47,6 +47,7 @@ import cv2
 import numpy as np
 
 from caustic_ros.core.correction import CorrectionConfig, CorrectionResult, Keyframe, correct_keyframe
+from caustic_ros.core.metrics import BAND_SIGMAS_PX, band_pass_correlation
 from caustic_ros.errors import ConfigError
 from caustic_ros.evaluation.mask_evaluation import EVAL_SEED_BASE
 from caustic_ros.evaluation.report import format_table
@@ -67,7 +68,6 @@ MIN_UNTOUCHED = 0.995
 #: Seconds per corrected keyframe with one source at 640x480; other sizes scale with the pixels.
 MAX_SECONDS_640X480 = 0.5
 #: Scales of the band pass of the fidelity, pixels.
-BAND_SIGMAS_PX = (1.0, 4.0)
 #: The row that pools every family.
 ALL_FAMILIES = "all"
 #: Default setting: the target 2 s into the sequence, sources 0.5 s and 1 s before it.
@@ -90,13 +90,6 @@ def luminance(image: np.ndarray) -> np.ndarray:
     return values if values.ndim == 2 else cv2.cvtColor(values, cv2.COLOR_BGR2GRAY)
 
 
-def band_pass(grey: np.ndarray) -> np.ndarray:
-    """``(H, W) float32``: Gaussian sigma 1 minus Gaussian sigma 4 of float luminance."""
-    fine, coarse = BAND_SIGMAS_PX
-    grey = np.asarray(grey, np.float32)
-    return cv2.GaussianBlur(grey, (0, 0), fine) - cv2.GaussianBlur(grey, (0, 0), coarse)
-
-
 def residual_share(output: np.ndarray, reference: np.ndarray, truth: np.ndarray) -> float:
     """Share of true caustic pixels (``truth > 0``) whose luminance is over :data:`RESIDUAL_RATIO`
     times the reference's; NaN without caustic pixels."""
@@ -108,16 +101,8 @@ def residual_share(output: np.ndarray, reference: np.ndarray, truth: np.ndarray)
 
 def fidelity(output: np.ndarray, reference: np.ndarray, truth: np.ndarray) -> float:
     """Pearson correlation of band-passed luminance of ``output`` and ``reference`` over the true
-    caustic pixels; NaN with fewer than 2 of them or a flat band."""
-    caustic = np.asarray(truth) > 0
-    if caustic.sum() < 2:
-        return math.nan
-    a = band_pass(luminance(output))[caustic].astype(np.float64)
-    b = band_pass(luminance(reference))[caustic].astype(np.float64)
-    a -= a.mean()
-    b -= b.mean()
-    norm = math.sqrt(float(a @ a) * float(b @ b))
-    return float(a @ b) / norm if norm > 0 else math.nan
+    caustic pixels (:func:`~caustic_ros.core.metrics.band_pass_correlation`)."""
+    return band_pass_correlation(luminance(output), luminance(reference), np.asarray(truth) > 0)
 
 
 def untouched_share(output: np.ndarray, image: np.ndarray, truth: np.ndarray) -> float:

@@ -43,16 +43,14 @@ import dataclasses
 import math
 from collections.abc import Mapping
 
-import cv2
 import numpy as np
 
 from caustic_ros.core.light_field import flattened, local_mean_flattened, luminance, refined_gain, to_linear
+from caustic_ros.core.metrics import BAND_SIGMAS_PX, band_pass_correlation
 from caustic_ros.evaluation.report import format_table
 
 #: A true caustic pixel is still lit when its flattened luminance is at least this times the reference's.
 RESIDUAL_RATIO = 1.25
-#: Scales of the fidelity's band pass, pixels.
-BAND_SIGMAS_PX = (1.0, 4.0)
 #: Targets of the model's flattening.
 MAX_RESIDUAL = 0.05
 MIN_FIDELITY = 0.92
@@ -78,26 +76,10 @@ def linear_luminance(image: np.ndarray) -> np.ndarray:
     return luminance(to_linear(np.asarray(image)))
 
 
-def band_pass(grey: np.ndarray) -> np.ndarray:
-    """``(H, W) float32``: Gaussian :data:`BAND_SIGMAS_PX` [0] minus Gaussian [1] of a luminance plane."""
-    fine, coarse = BAND_SIGMAS_PX
-    plane = np.asarray(grey, np.float32)
-    return (cv2.GaussianBlur(plane, (0, 0), fine, borderType=cv2.BORDER_REFLECT)
-            - cv2.GaussianBlur(plane, (0, 0), coarse, borderType=cv2.BORDER_REFLECT))
-
-
-def band_pass_correlation(output: np.ndarray, reference: np.ndarray, truth: np.ndarray) -> float:
-    """Pearson correlation of :func:`band_pass` display luminance of ``output`` and ``reference``
-    over ``truth``'s pixels; NaN with fewer than two of them or a flat band."""
-    inside = np.asarray(truth, bool)
-    if np.count_nonzero(inside) < 2:
-        return math.nan
-    a = band_pass(display_luminance(output))[inside].astype(np.float64)
-    b = band_pass(display_luminance(reference))[inside].astype(np.float64)
-    a -= a.mean()
-    b -= b.mean()
-    norm = math.sqrt(float(a @ a) * float(b @ b))
-    return float(a @ b) / norm if norm > 0 else math.nan
+def frame_fidelity(output: np.ndarray, reference: np.ndarray, truth: np.ndarray) -> float:
+    """The fidelity of one frame: :func:`~caustic_ros.core.metrics.band_pass_correlation` of the
+    display luminance of ``output`` and ``reference`` over ``truth``'s pixels."""
+    return band_pass_correlation(display_luminance(output), display_luminance(reference), truth)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,7 +129,7 @@ class FlatteningCounts:
         lit = display_luminance(output) >= np.float32(RESIDUAL_RATIO) * display_luminance(reference)
         self.caustic_pixels += int(np.count_nonzero(caustic))
         self.residual_pixels += int(np.count_nonzero(lit & caustic))
-        fidelity = band_pass_correlation(output, reference, caustic)
+        fidelity = frame_fidelity(output, reference, caustic)
         if not math.isnan(fidelity):
             self.fidelity_sum += fidelity
             self.fidelity_frames += 1
