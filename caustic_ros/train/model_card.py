@@ -7,6 +7,7 @@ import math
 import os
 from pathlib import Path
 
+from caustic_ros.train.architectures import architecture_info
 from caustic_ros.train.trainer import TrainConfig, TrainResult
 
 
@@ -18,6 +19,9 @@ def write_model_card(path: str | os.PathLike[str], *, model_file: str, config: T
     ``reference``: the model is a video model taking the temporal reference too.
     """
     final = result.final
+    light_field = architecture_info(config.architecture).output == "log_gain"
+    reading = ("the log caustic gain; the mask is G >= 1 + gain_threshold (by default G >= 1.3)" if light_field
+               else "threshold the caustic probability at 0.5")
     lines = [
         f"# Caustic segmentation model `{model_file}`",
         "",
@@ -38,9 +42,9 @@ def write_model_card(path: str | os.PathLike[str], *, model_file: str, config: T
         + (", and `reference` (N, 1, H, W) float32, the darkest registered luminance of earlier frames / 255"
            " (`caustic_ros.core.temporal`; a photograph's own luminance)." if reference else ".")
         + " Output per the contract in",
-        "the file's metadata (`caustic_ros.output`); threshold the caustic probability at 0.5.",
+        f"the file's metadata (`caustic_ros.output`): {reading}.",
         "",
-        "## Validation (held-out patches, probability >= 0.5)",
+        "## Validation (held-out patches, " + ("physical mask G >= 1.3)" if light_field else "probability >= 0.5)"),
         "",
         "| metric | value |",
         "|---|---|",
