@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -25,10 +26,17 @@ def run(args: argparse.Namespace) -> int:
 
     import cv2
 
-    from caustic_ros.core.visualize import contact_sheet, disparity_view, draw_features, overlay_mask, trajectory_plot
+    from caustic_ros.core.visualize import (
+        contact_sheet,
+        disparity_view,
+        draw_features,
+        gain_image,
+        overlay_mask,
+        trajectory_plot,
+    )
     from caustic_ros.errors import BagError
     from caustic_ros.evaluation.dive_report import corrected_keyframes, odometry_reports, sample_frames
-    from caustic_ros.pipeline.mask_processor import MaskConfig
+    from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor
     from caustic_ros.pipeline.params import MaskParams, load_mask_params
     from caustic_ros.pipeline.replay import ReplayConfig, TerminalProgress, replay_bag
     from caustic_ros.pipeline.stage_registry import DEFAULT_STAGES, stereo_stage_factory
@@ -37,6 +45,9 @@ def run(args: argparse.Namespace) -> int:
         raise BagError(f"demo bag not found: {args.bag}")
     params = load_mask_params(args.params, strict=True) if args.params else MaskParams(mask=MaskConfig())
     mask, cameras, transport, stereo = params.mask, params.cameras, params.input_transport or "auto", params.stereo
+    if not args.params and MaskProcessor(mask).predicts_gain:
+        # The demo shows the light field too; a params file says for itself.
+        mask = dataclasses.replace(mask, publish_gain=True, publish_flattened=True)
     output_bag = args.output / f"{args.bag.name}_masked"
     args.output.mkdir(parents=True, exist_ok=True)
     # The params file is read as replay reads it: its cameras and transport describe the live rig.
@@ -55,13 +66,17 @@ def run(args: argparse.Namespace) -> int:
                   f"{100 * features['stereo_matched_share']:.0f} % with a stereo match")
 
     samples = sample_frames(output_bag, args.sheet_frames)
+    light_field = bool(samples) and all(s.gain is not None and s.flattened is not None for s in samples)
     rows = [[s.image, s.mask, overlay_mask(s.image, s.mask), draw_features(s.image, s.features,
                                                                          matched=s.stereo_matched)]
+            + ([gain_image(s.gain), s.flattened] if light_field else [])
             for s in samples]
     sheet_path = args.output / "contact_sheet.png"
     if rows:
         cv2.imwrite(str(sheet_path), contact_sheet(rows, titles=["image", "caustic mask", "overlay",
-                                                                 "features (filled: stereo)"]))
+                                                                 "features (filled: stereo)"]
+                                                   + (["caustic gain (grey = calm)", "flattened"]
+                                                      if light_field else [])))
     keyframes = corrected_keyframes(output_bag, args.sheet_frames)
     correction_path = args.output / "correction_sheet.png"
     if keyframes:

@@ -186,3 +186,12 @@ def disparity_view(disparity: np.ndarray | None, shape: tuple[int, ...]) -> np.n
     if (view.shape[0] > view.shape[1]) != (height > width):
         view = cv2.rotate(view, cv2.ROTATE_90_CLOCKWISE)
     return cv2.resize(view, (width, height), interpolation=cv2.INTER_NEAREST)
+
+
+def gain_image(gain: np.ndarray, *, span: float = 4.0) -> np.ndarray:
+    """``(H, W, 3) uint8`` BGR picture of a caustic gain field: calm light (1.0) mid-grey, more
+    light towards white-yellow, less towards blue, saturating at ``span`` and ``1 / span``
+    (log scale, so that halving and doubling look alike)."""
+    level = np.clip(np.log(np.maximum(np.asarray(gain, np.float32), 1e-6)) / np.float32(np.log(span)), -1.0, 1.0)
+    grey = ((level * 0.5 + 0.5) * 255.0 + 0.5).astype(np.uint8)
+    return cv2.applyColorMap(grey, cv2.COLORMAP_CIVIDIS)

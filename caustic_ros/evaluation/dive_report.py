@@ -33,12 +33,15 @@ TRUTH_TOPIC = "/ground_truth/odometry"
 
 @dataclasses.dataclass(frozen=True)
 class SampleFrame:
-    """One frame of the first camera: image, its caustic mask and its features (camera 0)."""
+    """One frame of the first camera: image, its caustic mask and its features (camera 0), and
+    where the bag has them its caustic gain (``(H, W) float32``) and flattened image."""
 
     image: np.ndarray
     mask: np.ndarray
     features: np.ndarray  # (N, 2) pixels
     stereo_matched: np.ndarray  # (N,) bool
+    gain: np.ndarray | None = None
+    flattened: np.ndarray | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,12 +138,17 @@ def sample_frames(bag_path: str | Path, count: int, *, camera: str | None = None
     their masks and, where the bag has them, the features the rig published for them."""
     images: dict[tuple[str, int], tuple[bytes, str]] = {}
     masks: dict[tuple[str, int], bytes] = {}
+    light: dict[str, dict[tuple[str, int], bytes]] = {"/caustic_gain": {}, "/image_flattened": {}}
     clouds: dict[int, bytes] = {}
     with open_bag(Path(bag_path)) as bag:
         for message in bag.messages():
             topic, msgtype = message.connection.topic, message.connection.msgtype
             if topic.endswith("/caustic_mask") and msgtype == "sensor_msgs/msg/Image":
                 masks[(topic.removesuffix("/caustic_mask"), _stamp_ns(bag.deserialize(message.data, msgtype)))] = \
+                    message.data
+            elif topic.endswith(tuple(light)) and msgtype == "sensor_msgs/msg/Image":
+                suffix = "/" + topic.rsplit("/", 1)[1]
+                light[suffix][(topic.removesuffix(suffix), _stamp_ns(bag.deserialize(message.data, msgtype)))] = \
                     message.data
             elif topic.endswith("/features") and msgtype == "sensor_msgs/msg/PointCloud":
                 clouds[_stamp_ns(bag.deserialize(message.data, msgtype))] = message.data
@@ -159,7 +167,11 @@ def sample_frames(bag_path: str | Path, count: int, *, camera: str | None = None
             points, matched = np.zeros((0, 2)), np.zeros(0, bool)
             if key[1] in clouds and chosen.endswith("/left"):
                 points, matched = _left_features(bag.deserialize(clouds[key[1]], "sensor_msgs/msg/PointCloud"))
-            samples.append(SampleFrame(image=image, mask=mask, features=points, stereo_matched=matched))
+            gain, flat = (decode_any(bag.deserialize(light[suffix][key], "sensor_msgs/msg/Image"),
+                                     "sensor_msgs/msg/Image") if key in light[suffix] else None
+                          for suffix in ("/caustic_gain", "/image_flattened"))
+            samples.append(SampleFrame(image=image, mask=mask, features=points, stereo_matched=matched, gain=gain,
+                                       flattened=flat))
     return samples
 
 
