@@ -18,6 +18,7 @@ worker thread, so the executor never blocks on the stages.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import threading
 import time
@@ -56,8 +57,11 @@ CORRECTOR_NODE_NAME = "caustic_corrector_node"
 ODOMETRY_NODE_NAME = "caustic_odometry_node"
 LOG_THROTTLE_S = 5.0
 QOS_REFRESH_S = 0.5
-#: How long the first frames of a camera wait for its first camera_info: a driver publishes the
-#: two together, but DDS delivers each topic on its own and the image may come first.
+#: Frames that arrive before their camera's first camera_info are held for it (a driver
+#: publishes the two together, but DDS delivers each topic on its own and the image may come
+#: first): at most this many per queue, and only this long after the first of them; a
+#: driver that sends no camera_info at all gets its frames failed with the reason after that.
+HELD_BEFORE_INFO = 8
 FIRST_INFO_WAIT_S = 2.0
 #: Images and masks of one camera waiting for each other, by stamp.
 JOIN_DEPTH = 30
@@ -86,8 +90,11 @@ class _StereoNodeBase(Node):
         self.pair = pair
         self.names = {left: self.settings.left_camera, right: self.settings.right_camera}
         self.camera_models: dict[str, Any] = {}
-        self._first_info = {camera: threading.Event() for camera in self.names}
-        self._stopped_waiting: set[str] = set()
+        #: Queue key -> (frame, received) held until the cameras it needs have a camera_info.
+        self._held: dict[str, collections.deque[Any]] = {}
+        self._held_cameras: dict[str, tuple[str, ...]] = {}
+        self._held_since: dict[str, float] = {}
+        self._held_lock = threading.Lock()
         self.stats = FrameStats()
         self._output_publishers: dict[str, Any] = {}
         self._info_inputs = [
@@ -137,18 +144,38 @@ class _StereoNodeBase(Node):
         except GeometryError as exc:
             self._reject(f"{camera}/camera_info: {exc}")
             return
-        self._first_info[camera].set()
+        with self._held_lock:
+            ready = [key for key, cameras in self._held_cameras.items()
+                     if key in self._held and all(c in self.camera_models for c in cameras)]
+            released = [(key, self._held.pop(key)) for key in ready]
+        for key, frames in released:
+            for item in frames:
+                self._queues.put(key, item, time.monotonic())
 
-    def _camera_model(self, camera: str) -> Any:
-        """The camera's newest calibration (None without one); called by the worker thread.
+    def _held_for_calibration(self, key: str, item: Any, cameras: Sequence[str]) -> bool:
+        """Hold ``item`` (worker thread) while one of ``cameras`` has had no camera_info yet.
 
-        Until a camera's first camera_info, its frames wait for it, once and briefly; a driver
-        that never sends one costs each later frame no wait.
+        Returns False once they all have one, and from :data:`FIRST_INFO_WAIT_S` after the first
+        held frame on (a driver without camera_info: the frames then fail with the reason).
         """
-        if camera not in self.camera_models and camera not in self._stopped_waiting:
-            if not self._first_info[camera].wait(FIRST_INFO_WAIT_S):
-                self._stopped_waiting.add(camera)
-        return self.camera_models.get(camera)
+        now = time.monotonic()
+        with self._held_lock:
+            if all(camera in self.camera_models for camera in cameras):
+                return False
+            since = self._held_since.setdefault(key, now)
+            if now - since > FIRST_INFO_WAIT_S:
+                timed_out = self._held.pop(key, None)
+            else:
+                held = self._held.setdefault(key, collections.deque())
+                self._held_cameras[key] = tuple(cameras)
+                held.append(item)
+                while len(held) > HELD_BEFORE_INFO:
+                    held.popleft()
+                    self.stats.dropped(now)
+                return True
+        for earlier in timed_out or ():
+            self._queues.put(key, earlier, now)
+        return False
 
     def _refresh(self, inputs: Sequence[AdaptiveSubscription]) -> None:
         for subscription in inputs:
@@ -192,8 +219,6 @@ class _StereoNodeBase(Node):
 
     def destroy_node(self) -> None:
         self._stopping = True
-        for first_info in self._first_info.values():
-            first_info.set()
         if hasattr(self, "_queues"):
             self._queues.close()
         if self._worker is not None and self._worker.is_alive():
@@ -273,6 +298,9 @@ class CausticStereoNode(_StereoNodeBase):
 
     def _process(self, camera: str, item: Any, received_at: float) -> None:
         first, second = item
+        if not (isinstance(first, Frame) and first.camera_model is not None) \
+                and self._held_for_calibration(camera, item, (camera,)):
+            return
         if isinstance(first, Frame):
             frame, mask = first, second
         else:
@@ -284,8 +312,8 @@ class CausticStereoNode(_StereoNodeBase):
                 return
             frame = Frame.from_header(camera, image, first.header, encoding=getattr(first, "encoding", ""))
             mask = MaskResult(mask=mask_array, probability=None, seconds=0.0)
-        if frame.camera_model is None and (model := self._camera_model(camera)) is not None:
-            frame = dataclasses.replace(frame, camera_model=model)
+        if frame.camera_model is None and camera in self.camera_models:
+            frame = dataclasses.replace(frame, camera_model=self.camera_models[camera])
         failed_before = self.runner.counts.failed[self.pair.namespace]
         done = self.runner.offer(frame, {"masks": mask})
         if self.runner.counts.failed[self.pair.namespace] > failed_before:
@@ -337,12 +365,14 @@ class CausticOdometryNode(_StereoNodeBase):
         self.stats.received(time.monotonic())
         self._queues.put("features", msg, time.monotonic())
 
-    def _process(self, _key: str, msg: PointCloud, received_at: float) -> None:
+    def _process(self, key: str, msg: PointCloud, received_at: float) -> None:
+        if self._held_for_calibration(key, msg, (self.pair.left, self.pair.right)):
+            return
         try:
             ids, left_uv, right_uv = stereo_points_from_cloud(msg)
             result = self.stage.update(_stamp_ns(msg.header), msg.header.frame_id, ids, left_uv, right_uv,
-                                       (self.pair.left, self._camera_model(self.pair.left)),
-                                       (self.pair.right, self._camera_model(self.pair.right)))
+                                       (self.pair.left, self.camera_models.get(self.pair.left)),
+                                       (self.pair.right, self.camera_models.get(self.pair.right)))
         except GeometryError as exc:
             self._reject(str(exc))
             return

@@ -238,10 +238,14 @@ def test_frames_that_overtake_the_first_camera_info_wait_for_it(peer: Any, domai
         stamp = driver.send(sequence, samples[0], with_info=False)
         peer.spin_for(0.5)
         assert not features  # no calibration yet: the pair waits
+        # Then the driver goes on as drivers do, camera_info with every frame.
         driver.send_info(sequence, samples[0])
-        assert peer.spin_until(lambda: len(features) >= 1, 10.0), (tmp_path / "feature.log").read_text()
+        for sample in samples[1:4]:
+            peer.spin_for(0.2)
+            driver.send(sequence, sample)
+        assert peer.spin_until(lambda: len(features) >= 2, 15.0), (tmp_path / "feature.log").read_text()
         first = features[0].header.stamp
-        assert first.sec * 1_000_000_000 + first.nanosec == stamp
+        assert first.sec * 1_000_000_000 + first.nanosec == stamp  # the waiting pair was not lost
     finally:
         stop(process)
     assert "[ERROR]" not in (tmp_path / "feature.log").read_text()
