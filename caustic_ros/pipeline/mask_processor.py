@@ -201,7 +201,7 @@ class MaskProcessor:
                    f"(at least {MIN_IMAGE_SIDE}x{MIN_IMAGE_SIDE} px)")
             raise ImageEncodingError(msg)
         start = time.perf_counter()
-        depth, reference = 0, None
+        depth, reference, log_gain = 0, None, None
         if self.single is not None:
             assert isinstance(self.segmenter, OnnxSegmenter)
             bgr = to_bgr8(image)
@@ -231,7 +231,7 @@ class MaskProcessor:
         prob8 = probability_to_mono8(probability) if self.config.publish_probability else None
         gain = field = None
         # Always kept for a light-field model: the features stage divides it out downstream.
-        if self.predicts_gain:
+        if log_gain is not None:
             gain = np.exp(log_gain).astype(np.float32)
             if self.config.publish_flattened:
                 source = image if image.dtype in (np.uint8, np.uint16) else to_bgr8(image)
