@@ -64,7 +64,7 @@ def test_the_stage_at_the_frames_own_size_is_printed_only_where_it_differs() -> 
 
 def test_the_mask_stage_bench_times_the_stage_and_the_network_at_one_size() -> None:
     bench = MaskStageBench(threads=1)
-    assert bench.lines()[0].startswith("model: caustic_seg.onnx (causticnet), 1 threads")
+    assert bench.lines()[0].startswith("model: caustic_seg.onnx (causticnet_gain), 1 threads")
     measured = bench.time_size(64, 48, 1)
     assert measured.size == (64, 48) and measured.working_size == (640, 480)
     assert measured.stage_raw_fps > 0 and measured.native_stage_raw_fps > 0 and measured.video_stage_raw_fps is None

@@ -51,8 +51,8 @@ def test_eval_of_a_light_field_model_prints_both_truths_the_tolerant_f1_and_the_
     assert sheet is not None and sheet.shape[1] == 8 * (320 + 4) + 4  # flattened by the model and the local mean
 
 
-def test_eval_of_the_shipped_mask_model_still_scores_and_flattens_without_a_model_row(cli, tmp_path):
-    result = cli("eval", *SMALL, "--json", str(tmp_path / "eval.json"))
+def test_eval_of_a_mask_only_model_still_scores_and_flattens_without_a_model_row(cli, brightness_model, tmp_path):
+    result = cli("eval", *SMALL, "--model", str(brightness_model()), "--json", str(tmp_path / "eval.json"))
     assert result.returncode == 0, result.stderr
     assert "masks against the physical truth" in result.stdout and "masks against the paper's label" in result.stdout
     assert "no model row (the model predicts a mask, not the light field)" in result.stdout
