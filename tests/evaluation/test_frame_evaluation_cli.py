@@ -14,17 +14,12 @@ SMALL = ("--families", "seagrass,boulders", "--frames", "1", "--size", "96x72", 
 
 
 @pytest.fixture(scope="module")
-def gain_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """An untrained light-field CausticNet exported as training exports it."""
-    import torch
+def gain_model() -> Path:
+    """The shipped model, a light-field one (no torch needed: this also runs where only the runtime is)."""
+    from caustic_ros.core.segmentation import OnnxSegmenter, default_model_path
 
-    from caustic_ros.train.architectures import architecture_info, build_model
-    from caustic_ros.train.export import export_onnx
-
-    torch.manual_seed(0)
-    return export_onnx(build_model("causticnet_gain"), tmp_path_factory.mktemp("gain") / "gain.onnx",
-                       contract=architecture_info("causticnet_gain").contract(),
-                       metadata={"families": "sand_ripples,pebbles,cobbles,flat_rock,mixed_bright"})
+    assert OnnxSegmenter(default_model_path(), threads=1).predicts_gain
+    return default_model_path()
 
 
 def test_eval_of_a_light_field_model_prints_both_truths_the_tolerant_f1_and_the_flattening(cli, gain_model,
