@@ -10,6 +10,7 @@ the sampler ties the wave band to the depth: shallow scenes get short, focused w
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Collection
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -154,26 +155,66 @@ def sample_scene_config(family: str, rng: np.random.Generator, *, depth_range_m:
                        camera_tilt_deg=float(rng.uniform(0.0, 20.0)))
 
 
-def widened_scene(config: SceneConfig, rng: np.random.Generator) -> tuple[SceneConfig, int | None]:
+#: What :func:`widened_scene` can change, each towards what real dive footage shows.
+WIDENING_FACTORS: tuple[str, ...] = ("oblique", "deep", "overexposed", "vignetting", "shade", "natural_texture")
+
+
+def parse_widening(text: str) -> frozenset[str]:
+    """Widening factors from a comma-separated list, ``all`` or ``none``.
+
+    Raises:
+        ConfigError: an unknown factor.
+    """
+    text = text.strip()
+    if text == "all":
+        return frozenset(WIDENING_FACTORS)
+    if text in ("none", ""):
+        return frozenset()
+    factors = frozenset(part.strip() for part in text.split(",") if part.strip())
+    unknown = sorted(factors - set(WIDENING_FACTORS))
+    if unknown:
+        msg = f"unknown widening factor {', '.join(unknown)}; known: {', '.join(WIDENING_FACTORS)}, all, none"
+        raise ConfigError(msg)
+    return factors
+
+
+def widened_scene(config: SceneConfig, rng: np.random.Generator,
+                  factors: Collection[str] = WIDENING_FACTORS) -> tuple[SceneConfig, int | None]:
     """``config`` moved towards what real dive footage shows, and a shade seed (or None).
 
     One draw each, per scene: a third of the scenes are seen obliquely (30-65 degrees from
     nadir, the water column and its veiling light in the upper frame); a quarter lie in
     deeper water (3-6 m: softer, fainter caustics); a quarter are over-exposed (caustic
-    cores clip); vignetting spans 0.05-0.6; and half have patches of shade on the seabed
-    (no direct sun there, so no caustics, next to sunlit sand).
+    cores clip); vignetting spans 0.05-0.6; half have patches of shade on the seabed (no
+    direct sun there, so no caustics, next to sunlit sand); and half wear the texture of
+    real seabeds over their procedural one (:attr:`SeabedSpec.natural_texture`).
+
+    Every draw is made whichever ``factors`` are on, so leaving one out changes only what
+    it changes: the same scenes, frame for frame, otherwise.
     """
+    unknown = set(factors) - set(WIDENING_FACTORS)
+    if unknown:
+        msg = f"unknown widening factor {', '.join(sorted(unknown))}"
+        raise ConfigError(msg)
     replace: dict[str, object] = {}
-    if rng.random() < 1.0 / 3.0:
-        replace["camera_tilt_deg"] = float(rng.uniform(30.0, 65.0))
-    if rng.random() < 0.25:
-        deeper = float(rng.uniform(3.0, 6.0))
+    oblique, tilt = rng.random() < 1.0 / 3.0, float(rng.uniform(30.0, 65.0))
+    if oblique and "oblique" in factors:
+        replace["camera_tilt_deg"] = tilt
+    deep, deeper = rng.random() < 0.25, float(rng.uniform(3.0, 6.0))
+    if deep and "deep" in factors:
         replace["water_depth_m"] = deeper
         replace["camera_altitude_m"] = float(min(config.camera_altitude_m * deeper / config.water_depth_m,
                                                  deeper - 0.3))
-    sensor = dataclasses.replace(config.sensor, vignetting=float(rng.uniform(0.05, 0.6)))
-    if rng.random() < 0.25:
-        sensor = dataclasses.replace(sensor, exposure_target=float(rng.uniform(0.55, 0.75)))
+    sensor = config.sensor
+    vignetting = float(rng.uniform(0.05, 0.6))
+    if "vignetting" in factors:
+        sensor = dataclasses.replace(sensor, vignetting=vignetting)
+    overexposed, exposure = rng.random() < 0.25, float(rng.uniform(0.55, 0.75))
+    if overexposed and "overexposed" in factors:
+        sensor = dataclasses.replace(sensor, exposure_target=exposure)
     replace["sensor"] = sensor
-    shade_seed = int(rng.integers(2**31)) if rng.random() < 0.5 else None
-    return dataclasses.replace(config, **replace), shade_seed
+    shaded, shade_seed = rng.random() < 0.5, int(rng.integers(2**31))
+    natural = rng.random() < 0.5
+    if natural and "natural_texture" in factors:
+        replace["seabed"] = dataclasses.replace(config.seabed, natural_texture=True)
+    return dataclasses.replace(config, **replace), (shade_seed if shaded and "shade" in factors else None)

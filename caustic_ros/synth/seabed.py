@@ -45,12 +45,15 @@ class SeabedSpec:
         seed: seed of every random choice of the generator.
         texel_m: side of one raster cell.
         texels: ``N``, cells per side; the seabed repeats every ``N * texel_m``.
+        natural_texture: overlay the texture of real seabeds on the family's procedural one
+            (:func:`add_natural_texture`); the family's layout stays the same.
     """
 
     family: str
     seed: int
     texel_m: float = 0.004
     texels: int = 512
+    natural_texture: bool = False
 
     def __post_init__(self) -> None:
         if self.family not in SCENE_FAMILIES:
@@ -422,6 +425,124 @@ def _family_mixed_bright(canvas: _Canvas, rng: np.random.Generator) -> None:
                        shells=int(rng.integers(3, 8) * max(area, 0.5)), targets=int(rng.integers(1, 3)))
 
 
+
+# Encrusting life on hard ground, linear BGR: coralline red algae, sponges, diatom film, turf.
+_ENCRUSTER_COLOURS = np.array([[0.38, 0.30, 0.55], [0.10, 0.33, 0.62], [0.12, 0.24, 0.32], [0.05, 0.13, 0.10],
+                               [0.30, 0.18, 0.40]], np.float32)
+# Coral heads: brown, olive, purple, and bleached white (a bright non-caustic object).
+_CORAL_COLOURS = np.array([[0.10, 0.20, 0.30], [0.12, 0.28, 0.26], [0.34, 0.20, 0.36], [0.20, 0.36, 0.45]], np.float32)
+_BLEACHED = np.array([0.70, 0.76, 0.80], np.float32)
+_HARD_GROUND = ("cobbles", "flat_rock", "boulders")
+
+
+def _add_natural_texture(canvas: _Canvas, rng: np.random.Generator, family: str) -> None:
+    """What smooth procedural noise lacks and photographs of real seabeds show.
+
+    Sediment is made of grains: a heavy-tailed per-grain brightness with sparse bright
+    (quartz, shell) and dark (mineral, detritus) grains. Shell hash: angular bright
+    fragments of a few millimetres. Hard ground is crusted with sharp-edged patches of
+    coralline algae, sponge and turf. Reef patches: coral heads whose meandering ridges
+    and polyp dots are bright networks in the albedo itself, the hardest look-alike of a
+    caustic network. Bright fragments and bleached coral are labelled bright objects.
+    """
+    n = canvas.n
+    sigma = float(rng.uniform(0.08, 0.25))
+    grains = np.exp(sigma * rng.standard_normal((n, n))).astype(np.float32)
+    draw = rng.random((n, n))
+    grains[draw < rng.uniform(0.003, 0.015)] *= np.float32(rng.uniform(1.6, 2.4))
+    grains[draw > 1.0 - rng.uniform(0.01, 0.03)] *= np.float32(rng.uniform(0.3, 0.6))
+    # A grain spans about a cell; the wrapped neighbour average keeps the tile seamless.
+    grains = 0.5 * grains + 0.125 * sum(np.roll(grains, step, axis) for step in (-1, 1) for axis in (0, 1))
+    canvas.albedo[:] = np.clip(canvas.albedo * grains[..., None], 0.01, 0.95)
+    hard = family in _HARD_GROUND
+    if rng.random() < 0.8:
+        _add_encrusters(canvas, rng, cover=float(rng.uniform(0.1, 0.4) if hard else rng.uniform(0.02, 0.12)))
+    if rng.random() < (0.3 if hard else 0.7):
+        for _ in range(canvas.count_for(rng.uniform(50, 400))):
+            x, y = canvas.random_point(rng)
+            _stamp_fragment(canvas, rng, x_m=x, y_m=y, radius_m=float(rng.uniform(0.002, 0.008)))
+    if rng.random() < (0.5 if hard else 0.3):
+        for _ in range(max(1, canvas.count_for(rng.uniform(1.0, 5.0)))):
+            x, y = canvas.random_point(rng)
+            _stamp_coral(canvas, rng, x_m=x, y_m=y, radius_m=float(rng.uniform(0.06, 0.3)))
+
+
+def _add_encrusters(canvas: _Canvas, rng: np.random.Generator, *, cover: float) -> None:
+    """Sharp-edged patches of encrusting life, each patch one colour with its own mottle."""
+    field = periodic_noise(canvas.n, rng, wavelength_px=float(rng.uniform(0.04, 0.15)) / canvas.texel, exponent=3.0)
+    level = float(np.quantile(field, 1.0 - cover))
+    edge = 1.0 / (1.0 + np.exp(np.clip((level - field) / 0.05, -30.0, 30.0)))
+    kind = periodic_noise(canvas.n, rng, wavelength_px=0.3 / canvas.texel, exponent=4.0)
+    colours = _ENCRUSTER_COLOURS[rng.choice(len(_ENCRUSTER_COLOURS), 2, replace=False)]
+    colour = np.where((kind > 0)[..., None], colours[0], colours[1]) * (1.0 + 0.2 * canvas.mottle)[..., None]
+    # White stones, shells and targets stay clean (and so stay what their label says).
+    weight = (edge * (1 - canvas.bright))[..., None].astype(np.float32)
+    canvas.albedo[:] = np.clip(canvas.albedo * (1 - weight) + colour * weight, 0.01, 0.95)
+
+
+def _stamp_fragment(canvas: _Canvas, rng: np.random.Generator, *, x_m: float, y_m: float, radius_m: float) -> None:
+    """An angular shell or stone fragment: a star-shaped polygon of 3-6 corners, bright."""
+    index, dx, dy = canvas.window(x_m, y_m, radius_m)
+    corners = int(rng.integers(3, 7))
+    angles = np.sort(rng.uniform(0, 2 * np.pi, corners))
+    radii = radius_m * rng.uniform(0.5, 1.0, corners)
+    bearing = np.arctan2(dy, dx) % (2 * np.pi)
+    outline = np.interp(bearing, np.concatenate([angles - 2 * np.pi, angles, angles + 2 * np.pi]),
+                        np.tile(radii, 3))
+    inside = np.hypot(dx, dy) < outline
+    if not inside.any():
+        inside = np.zeros_like(inside)
+        inside[inside.shape[0] // 2, inside.shape[1] // 2] = True
+    patch = canvas.albedo[index]
+    patch[inside] = np.clip(_SHELL * np.float32(rng.uniform(0.75, 1.05)), 0.0, 0.95)
+    canvas.albedo[index] = patch
+    labels = canvas.bright[index]
+    labels[inside] = 1
+    canvas.bright[index] = labels
+
+
+def _stamp_coral(canvas: _Canvas, rng: np.random.Generator, *, x_m: float, y_m: float, radius_m: float) -> None:
+    """A massive coral head: a lumpy dome covered in meandering ridges or polyp dots."""
+    index, dx, dy = canvas.window(x_m, y_m, radius_m * 1.3)
+    r = np.hypot(dx, dy) / radius_m
+    lumps = 1.0 + 0.2 * canvas.roughness[index]
+    inside = r < lumps
+    if not inside.any():
+        return
+    ground = canvas.height[index]
+    dome = float(rng.uniform(0.15, 0.4)) * radius_m * np.clip(1.0 - (r / lumps) ** 2, 0.0, 1.0) ** 1.5
+    # Flat at the rim (a vertical rim smears its texture along the rays); the coral overgrows whatever it sits on: its whole outline is coral, its surface never
+    # below the ground (a head half-buried in pebbles would fray into single cells).
+    top = np.maximum(ground, float(np.median(ground[inside])) + dome)
+    visible = inside
+    # At least four cells per period, or the pattern aliases into streaks.
+    period_m = max(float(rng.uniform(0.006, 0.02)), 4.0 * canvas.texel)
+    if rng.random() < 0.5:
+        # Brain coral: ridges along the zero crossings of band-limited noise.
+        size = dx.shape[1]
+        meander = periodic_noise(max(32, 1 << int(np.ceil(np.log2(size)))), rng,
+                                 wavelength_px=2.5 * period_m / canvas.texel, exponent=2.5)[:dy.shape[0], :size]
+        pattern = np.exp(-((meander / 0.35) ** 2))
+    else:
+        # Polyps: a lattice of dark cups in a lighter skeleton.
+        k = 2 * np.pi / period_m
+        warp = 0.25 * period_m * canvas.mottle[index]
+        cups = np.cos(k * (dx + warp)) * np.cos(k * (dy - warp) + 0.5 * np.cos(k * dx))
+        pattern = 1.0 - np.clip((cups - 0.3) * 2.5, 0.0, 1.0)
+    bleached = rng.random() < 0.15
+    colour = _BLEACHED if bleached else _CORAL_COLOURS[rng.integers(len(_CORAL_COLOURS))]
+    contrast = float(rng.uniform(0.3, 0.6))
+    tone = (1.0 - contrast) + contrast * 1.6 * pattern
+    canvas.height[index] = np.where(visible, top, ground).astype(np.float32)
+    patch = canvas.albedo[index]
+    patch[visible] = np.clip(colour[None, :] * tone[visible][:, None], 0.0, 0.95)
+    canvas.albedo[index] = patch
+    # A head that overgrows a white stone hides it: the label follows the coral.
+    labels = canvas.bright[index]
+    labels[visible] = 1 if bleached else 0
+    canvas.bright[index] = labels
+
+
 _FAMILY_PAINTERS: dict[str, Callable[[_Canvas, np.random.Generator], None]] = {
     "sand_ripples": _family_sand_ripples,
     "pebbles": _family_pebbles,
@@ -445,6 +566,11 @@ def build_seabed(spec: SeabedSpec) -> Seabed:
     rng = np.random.default_rng([spec.seed, SCENE_FAMILIES.index(spec.family), 0x5EABED])
     canvas = _Canvas(spec)
     _FAMILY_PAINTERS[spec.family](canvas, rng)
+    if spec.natural_texture:
+        # A stream of its own: the family's layout (and every draw after it) is the same with
+        # and without the overlay, so the two can be compared frame for frame.
+        _add_natural_texture(canvas, np.random.default_rng([spec.seed, SCENE_FAMILIES.index(spec.family), 0x7E27]),
+                             spec.family)
     detail_size = 256
     grain = periodic_noise(detail_size, rng, wavelength_px=6.0, exponent=1.5)
     grain_strength = {"sand_ripples": 0.10, "pebbles": 0.12, "seagrass": 0.10}.get(spec.family, 0.15)
