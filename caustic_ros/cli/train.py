@@ -6,9 +6,13 @@ import argparse
 import math
 import shlex
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from caustic_ros.cli.sizes import image_size
 from caustic_ros.errors import ConfigError
+
+if TYPE_CHECKING:
+    from caustic_ros.train.trainer import TrainConfig
 
 
 #: The options the shipped model was trained with beyond the paper's defaults (the model card
@@ -29,6 +33,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--synthetic-frames", type=int, default=210, help="synthetic training frames to render")
     parser.add_argument("--synthetic-size", type=image_size, default=(384, 288), metavar="WxH",
                         help="synthetic frame size")
+    parser.add_argument("--widen", type=_widening, default=None, metavar="FACTORS",
+                        help="light-field architectures: the widenings of the synthetic world, comma-separated "
+                             "from oblique, deep, overexposed, vignetting, shade, natural_texture, or 'all' "
+                             "(default) or 'none'")
+    parser.add_argument("--widening-ablation", action="store_true",
+                        help="instead of one model, train one light-field model per widening of the world (all, "
+                             "none, all but each) on the --synthetic families and score each on the others; "
+                             "--output is then a JSON report")
     parser.add_argument("--arch", default="causticnet", help="architecture (see caustic_ros.train.architectures)")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--budget-minutes", type=float, default=None,
@@ -71,9 +83,11 @@ def run(args: argparse.Namespace) -> int:
     from caustic_ros.train.export import export_onnx
     from caustic_ros.train.flops import torch_flops
     from caustic_ros.train.model_card import write_model_card
-    from caustic_ros.train.trainer import LogEntry, TrainConfig, train
+    from caustic_ros.train.trainer import LogEntry, train
 
     info = architecture_info(args.arch)
+    if args.widening_ablation:
+        return _run_widening_ablation(args)
     if not args.data and not args.synthetic:
         msg = "give --data ROOT... and/or --synthetic FAMILIES"
         raise ConfigError(msg)
@@ -89,13 +103,7 @@ def run(args: argparse.Namespace) -> int:
         if path.exists() and not args.overwrite:
             msg = f"{path} exists; pass --overwrite to replace it"
             raise ConfigError(msg)
-    config = TrainConfig(architecture=args.arch, epochs=args.epochs, learning_rate=args.lr,
-                         batch_size=args.batch_size,
-                         patch_size=args.patch_size, samples_per_epoch=args.samples_per_epoch,
-                         budget_minutes=args.budget_minutes, dice_weight=args.dice, bright_weight=args.bright_weight,
-                         validate_every=args.validate_every, seed=args.seed, threads=args.threads,
-                         device=args.device)
-    config.validate()
+    config = _train_config(args)
     if args.threads:
         import torch
 
@@ -140,13 +148,18 @@ def run(args: argparse.Namespace) -> int:
                              f"({', '.join(families)})")
         else:
             light_field = info.output == "log_gain"
+            if args.widen is not None and not light_field:
+                msg = f"--widen widens the world of light-field training; {args.arch} is not a light-field architecture"
+                raise ConfigError(msg)
             training_images = render_synthetic_images(families, args.synthetic_frames, size=size, seed=args.seed,
-                                                      light_field=light_field, progress=_progress)
+                                                      light_field=light_field, widening=args.widen,
+                                                      progress=_progress)
             validation_images.extend(render_synthetic_images(families, val_count, size=size,
                                                              seed=args.seed + 10_007, frames_per_scene=1,
-                                                             light_field=light_field))
+                                                             light_field=light_field, widening=args.widen))
             described.append(f"{args.synthetic_frames} synthetic {size[0]}x{size[1]} frames ({', '.join(families)})"
-                             + (", widened world, gain fields and physical masks" if light_field else ""))
+                             + (f", {_widening_description(args.widen)}, gain fields and physical masks"
+                                if light_field else ""))
         synthetic_families = tuple(families)
     if pool is not None:
         pool.extra = tuple(training_images)
@@ -186,6 +199,58 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_config(args: argparse.Namespace) -> TrainConfig:
+    from caustic_ros.train.trainer import TrainConfig
+
+    config = TrainConfig(architecture=args.arch, epochs=args.epochs, learning_rate=args.lr,
+                         batch_size=args.batch_size, patch_size=args.patch_size,
+                         samples_per_epoch=args.samples_per_epoch, budget_minutes=args.budget_minutes,
+                         dice_weight=args.dice, bright_weight=args.bright_weight,
+                         validate_every=args.validate_every, seed=args.seed, threads=args.threads,
+                         device=args.device)
+    config.validate()
+    return config
+
+
+def _run_widening_ablation(args: argparse.Namespace) -> int:
+    import json
+
+    from caustic_ros.synth.seabed import SCENE_FAMILIES
+    from caustic_ros.train.augment import AugmentConfig
+    from caustic_ros.train.widening_ablation import run_widening_ablation
+
+    if args.data or not args.synthetic or args.synthetic == "all":
+        msg = "--widening-ablation trains on synthetic families only: give --synthetic FAMILIES, leaving some out"
+        raise ConfigError(msg)
+    output: Path = args.output
+    if output.suffix.lower() != ".json":
+        msg = f"with --widening-ablation, --output is the JSON report and must end in .json, got {output}"
+        raise ConfigError(msg)
+    if output.exists() and not args.overwrite:
+        msg = f"{output} exists; pass --overwrite to replace it"
+        raise ConfigError(msg)
+    families = tuple(name.strip() for name in args.synthetic.split(",") if name.strip())
+    unknown = [family for family in families if family not in SCENE_FAMILIES]
+    if unknown:
+        msg = f"unknown scene families {', '.join(unknown)}; known: {', '.join(SCENE_FAMILIES)}"
+        raise ConfigError(msg)
+    config = _train_config(args)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    augment = AugmentConfig.none() if args.no_augment else AugmentConfig(
+        **({} if args.zoom is None else {"scale_range": args.zoom}))
+    result = run_widening_ablation(config, families, args.synthetic_frames, size=args.synthetic_size,
+                                   seed=args.seed, augment=augment,
+                                   log=lambda line: print(line, flush=True))
+    for line in result.lines():
+        print(line)
+    output.write_text(json.dumps(result.report(), indent=2) + "\n")
+    print(f"wrote {output}")
+    return 0
+
+
 def _zoom_range(text: str) -> tuple[float, float]:
     try:
         low, high = (float(part) for part in text.split(","))
@@ -196,6 +261,25 @@ def _zoom_range(text: str) -> tuple[float, float]:
         msg = f"zoom needs 0.05 <= LO <= HI <= 8, got {text!r}"
         raise argparse.ArgumentTypeError(msg)
     return low, high
+
+
+def _widening(text: str) -> frozenset[str]:
+    from caustic_ros.synth.scene import parse_widening
+
+    try:
+        return parse_widening(text)
+    except ConfigError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _widening_description(factors: frozenset[str] | None) -> str:
+    from caustic_ros.synth.scene import WIDENING_FACTORS
+
+    if factors is None or factors == frozenset(WIDENING_FACTORS):
+        return "widened world (all factors)"
+    if not factors:
+        return "world not widened"
+    return "world widened by " + ", ".join(f for f in WIDENING_FACTORS if f in factors)
 
 
 def _progress(done: int, total: int) -> None:
@@ -211,6 +295,10 @@ def _command_line(args: argparse.Namespace) -> str:
     if args.synthetic:
         parts += ["--synthetic", args.synthetic, "--synthetic-frames", str(args.synthetic_frames),
                   "--synthetic-size", "{}x{}".format(*args.synthetic_size)]
+    if args.widen is not None:
+        from caustic_ros.synth.scene import WIDENING_FACTORS
+
+        parts += ["--widen", ",".join(f for f in WIDENING_FACTORS if f in args.widen) or "none"]
     if args.first_pass_model is not None:
         parts += ["--first-pass-model", str(args.first_pass_model)]
     parts += ["--arch", args.arch, "--epochs", str(args.epochs), "--lr", str(args.lr), "--batch-size",

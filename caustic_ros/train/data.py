@@ -9,7 +9,7 @@ subset and is refreshed every epoch, like the paper's 10 images per subset per e
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -245,6 +245,7 @@ def weighted_bright_objects(frame: SynthFrame) -> np.ndarray:
 
 def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[int, int], seed: int,
                             frames_per_scene: int = 3, light_field: bool = False,
+                            widening: Collection[str] | None = None,
                             progress: Callable[[int, int], None] | None = None) -> list[LabelledImage]:
     """Render ``count`` labelled frames of the synthetic world in memory, families in turn.
 
@@ -255,7 +256,8 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
     With ``light_field`` the frames carry their gain field and the physical mask (gain at
     least :data:`~caustic_ros.core.light_field.GAIN_THRESHOLD` above calm) instead of the
     paper's label, and the world is widened towards real water
-    (:func:`~caustic_ros.synth.scene.widened_scene`).
+    (:func:`~caustic_ros.synth.scene.widened_scene`), by every factor unless ``widening``
+    names some.
 
     Args:
         families: scene families (:data:`caustic_ros.synth.seabed.SCENE_FAMILIES`).
@@ -269,7 +271,9 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
     """
     from caustic_ros.synth.camera import PinholeCamera
     from caustic_ros.synth.render import nominal_pose, render_frame
-    from caustic_ros.synth.scene import sample_scene_config, widened_scene
+    from caustic_ros.synth.scene import WIDENING_FACTORS, sample_scene_config, widened_scene
+
+    factors = WIDENING_FACTORS if widening is None else tuple(widening)
 
     width, height = size
     rng = np.random.default_rng([seed, 0x5E7])
@@ -280,7 +284,7 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
         if index % frames_per_scene == 0:
             config, shade_seed = sample_scene_config(family, rng), None
             if light_field:
-                config, shade_seed = widened_scene(config, rng)
+                config, shade_seed = widened_scene(config, rng, factors)
         assert config is not None
         camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=float(rng.uniform(50.0, 95.0)))
         pose = nominal_pose(config, x_m=float(rng.uniform(0, config.seabed.size_m)),
