@@ -217,11 +217,7 @@ class OnnxSegmenter:
                 luminance. Single-image models ignore it.
         """
         bgr = to_bgr8(image)
-        height, width = bgr.shape[:2]
-        prob = self.working_probability(self.to_working_size(bgr), reference)
-        if prob.shape != (height, width):
-            prob = cv2.resize(prob, (width, height), interpolation=cv2.INTER_LINEAR)
-        return prob
+        return _at_size(self.working_probability(self.to_working_size(bgr), reference), bgr.shape[:2])
 
     def log_gain(self, image: np.ndarray) -> np.ndarray:
         """A light-field model's log caustic gain at the image's own size (``(H, W) float32``).
@@ -233,11 +229,7 @@ class OnnxSegmenter:
             msg = f"model {self.path.name} predicts a mask, not the caustic gain (output {self.contract.output})"
             raise ModelError(msg)
         bgr = to_bgr8(image)
-        height, width = bgr.shape[:2]
-        plane = self.working_output(self.to_working_size(bgr))
-        if plane.shape != (height, width):
-            plane = cv2.resize(plane, (width, height), interpolation=cv2.INTER_LINEAR)
-        return plane
+        return _at_size(self.working_output(self.to_working_size(bgr)), bgr.shape[:2])
 
     def to_working_size(self, bgr: np.ndarray) -> np.ndarray:
         """A BGR image resized to :meth:`working_size` (the same array when no resizing is needed)."""
@@ -374,6 +366,14 @@ class OnnxSegmenter:
 def _reference_tensor(batch_luma: np.ndarray) -> np.ndarray:
     """``(N, H, W) uint8`` -> ``(N, 1, H, W)`` float32 / 255, the contract's reference layout."""
     return np.ascontiguousarray(batch_luma[:, None], dtype=np.float32) * np.float32(1.0 / 255.0)
+
+
+def _at_size(plane: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """A working-size output plane brought back to ``(height, width) = shape``."""
+    height, width = shape
+    if plane.shape == (height, width):
+        return plane
+    return cv2.resize(plane, (width, height), interpolation=cv2.INTER_LINEAR)
 
 
 def _sigmoid(logit: np.ndarray) -> np.ndarray:
