@@ -52,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--sliding-window", action="store_true", help="also score the paper's sliding window")
     parser.add_argument("--wide-world", action="store_true",
                         help="render the frames in the widened world of light-field training: oblique views, deeper "
-                             "water, over-exposure, vignetting, shade patches (needs the train extra)")
+                             "water, over-exposure, vignetting, shade patches, natural seabed texture")
     parser.add_argument("--examples", type=Path, default=None,
                         help="write image | reference | truths | prediction | flattened PNGs here")
     parser.add_argument("--json", type=Path, default=None, help="also write the scores here")

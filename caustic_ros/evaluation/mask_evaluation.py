@@ -83,15 +83,13 @@ def render_eval_frames(family: str, count: int, width: int, height: int, seed: i
         width, height: frame size in pixels.
         seed: evaluation seed (:data:`EVAL_SEED_BASE` by default in the CLI).
         wide_world: widen each scene as training's light-field frames are (oblique views,
-            deeper water, over-exposure, vignetting, shade patches), from a random stream of
-            its own: the same scenes, cameras and wave times as without it.
+            deeper water, over-exposure, vignetting, shade patches, natural seabed texture),
+            from a random stream of its own: the same scenes, cameras and wave times as
+            without it.
 
     Yields:
         Rendered frames: ``image`` (H, W, 3) uint8 BGR, ``mask`` (H, W) uint8 ground truth,
         ``unlit_bright_objects`` (H, W) bool.
-
-    Raises:
-        ConfigError: ``wide_world`` without the train extra.
     """
     import numpy as np
 
@@ -432,8 +430,7 @@ class FrameEvaluation:
 
     Raises:
         ModelError: the model cannot be opened.
-        ConfigError: an unknown family, no family left to evaluate on, or the widened
-            world without the train extra.
+        ConfigError: an unknown family, or no family left to evaluate on.
     """
 
     def __init__(self, config: FrameEvaluationConfig) -> None:
