@@ -157,6 +157,11 @@ def sample_scene_config(family: str, rng: np.random.Generator, *, depth_range_m:
 
 #: What :func:`widened_scene` can change, each towards what real dive footage shows.
 WIDENING_FACTORS: tuple[str, ...] = ("oblique", "deep", "overexposed", "vignetting", "shade", "natural_texture")
+#: The factors light-field training widens by unless told otherwise. Natural texture is left
+#: out: trained with it, the network became cautious and scored lower on held-out families
+#: in both worlds (the shipped model's card has the figures); evaluation's widened world
+#: keeps it, as the broadest test.
+TRAINING_WIDENING: tuple[str, ...] = tuple(factor for factor in WIDENING_FACTORS if factor != "natural_texture")
 
 
 def parse_widening(text: str) -> frozenset[str]:
@@ -184,7 +189,8 @@ def widened_scene(config: SceneConfig, rng: np.random.Generator,
 
     One draw each, per scene: a third of the scenes are seen obliquely (30-65 degrees from
     nadir, the water column and its veiling light in the upper frame); a quarter lie in
-    deeper water (3-6 m: softer, fainter caustics); a quarter are over-exposed (caustic
+    deeper water (3-6 m, the camera as high above the seabed as before: the same waves give
+    softer, fainter caustics); a quarter are over-exposed (caustic
     cores clip); vignetting spans 0.05-0.6; half have patches of shade on the seabed (no
     direct sun there, so no caustics, next to sunlit sand); and half wear the texture of
     real seabeds over their procedural one (:attr:`SeabedSpec.natural_texture`).
@@ -202,9 +208,9 @@ def widened_scene(config: SceneConfig, rng: np.random.Generator,
         replace["camera_tilt_deg"] = tilt
     deep, deeper = rng.random() < 0.25, float(rng.uniform(3.0, 6.0))
     if deep and "deep" in factors:
-        replace["water_depth_m"] = deeper
-        replace["camera_altitude_m"] = float(min(config.camera_altitude_m * deeper / config.water_depth_m,
-                                                 deeper - 0.3))
+        # The camera keeps its height above the seabed: the seabed raster and the caustic tile
+        # were sized for it, and a camera raised with the surface would see them repeat.
+        replace["water_depth_m"] = max(deeper, config.camera_altitude_m + 0.3)
     sensor = config.sensor
     vignetting = float(rng.uniform(0.05, 0.6))
     if "vignetting" in factors:

@@ -68,6 +68,8 @@ def test_leaving_out_a_factor_changes_only_what_it_changes() -> None:
                        "shade": full_shade != shade,
                        "natural_texture": full.seabed.natural_texture != partial.seabed.natural_texture}
             assert not any(value for name, value in differs.items() if name != factor)
+            # Deeper water keeps the camera's height above the seabed (the rasters are sized for it).
+            assert partial.camera_altitude_m == base.camera_altitude_m < partial.water_depth_m
             changed[factor] += differs[factor]
     assert all(count > 0 for count in changed.values())
     unwidened, shade = widened_scene(base, np.random.default_rng(0), ())
