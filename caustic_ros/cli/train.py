@@ -35,8 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="synthetic frame size")
     parser.add_argument("--widen", type=_widening, default=None, metavar="FACTORS",
                         help="light-field architectures: the widenings of the synthetic world, comma-separated "
-                             "from oblique, deep, overexposed, vignetting, shade, natural_texture, or 'all' "
-                             "(default) or 'none'")
+                             "from oblique, deep, overexposed, vignetting, shade, natural_texture, or 'all' or "
+                             "'none' (default: all but natural_texture)")
     parser.add_argument("--widening-ablation", action="store_true",
                         help="instead of one model, train one light-field model per widening of the world (all, "
                              "none, all but each) on the --synthetic families and score each on the others; "
@@ -273,9 +273,11 @@ def _widening(text: str) -> frozenset[str]:
 
 
 def _widening_description(factors: frozenset[str] | None) -> str:
-    from caustic_ros.synth.scene import WIDENING_FACTORS
+    from caustic_ros.synth.scene import TRAINING_WIDENING, WIDENING_FACTORS
 
-    if factors is None or factors == frozenset(WIDENING_FACTORS):
+    if factors is None:
+        factors = frozenset(TRAINING_WIDENING)
+    if factors == frozenset(WIDENING_FACTORS):
         return "widened world (all factors)"
     if not factors:
         return "world not widened"

@@ -256,8 +256,8 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
     With ``light_field`` the frames carry their gain field and the physical mask (gain at
     least :data:`~caustic_ros.core.light_field.GAIN_THRESHOLD` above calm) instead of the
     paper's label, and the world is widened towards real water
-    (:func:`~caustic_ros.synth.scene.widened_scene`), by every factor unless ``widening``
-    names some.
+    (:func:`~caustic_ros.synth.scene.widened_scene`), by
+    :data:`~caustic_ros.synth.scene.TRAINING_WIDENING` unless ``widening`` names the factors.
 
     Args:
         families: scene families (:data:`caustic_ros.synth.seabed.SCENE_FAMILIES`).
@@ -271,9 +271,9 @@ def render_synthetic_images(families: Sequence[str], count: int, *, size: tuple[
     """
     from caustic_ros.synth.camera import PinholeCamera
     from caustic_ros.synth.render import nominal_pose, render_frame
-    from caustic_ros.synth.scene import WIDENING_FACTORS, sample_scene_config, widened_scene
+    from caustic_ros.synth.scene import TRAINING_WIDENING, sample_scene_config, widened_scene
 
-    factors = WIDENING_FACTORS if widening is None else tuple(widening)
+    factors = TRAINING_WIDENING if widening is None else tuple(widening)
 
     width, height = size
     rng = np.random.default_rng([seed, 0x5E7])

@@ -119,7 +119,7 @@ def run_widening_ablation(config: TrainConfig, families: Sequence[str], frames: 
         raise ConfigError(msg)
     variants = tuple(variants) if variants is not None else ablation_variants()
     validation = render_synthetic_images(families, max(len(families), frames // 10), size=size, seed=seed + 10_007,
-                                         frames_per_scene=1, light_field=True)
+                                         frames_per_scene=1, light_field=True, widening=WIDENING_FACTORS)
     rows: list[AblationRow] = []
     iterations = 0
     with tempfile.TemporaryDirectory(prefix="caustic-ablation-") as folder:
