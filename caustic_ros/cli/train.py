@@ -12,6 +12,7 @@ from caustic_ros.cli.sizes import image_size
 from caustic_ros.errors import ConfigError
 
 if TYPE_CHECKING:
+    from caustic_ros.train.augment import AugmentConfig
     from caustic_ros.train.trainer import TrainConfig
 
 
@@ -78,7 +79,6 @@ def run(args: argparse.Namespace) -> int:
 
     from caustic_ros.datasets.rcaustic import find_samples
     from caustic_ros.train.architectures import architecture_info
-    from caustic_ros.train.augment import AugmentConfig
     from caustic_ros.train.data import ImagePool, load_limited, render_synthetic_images, split_samples
     from caustic_ros.train.export import export_onnx
     from caustic_ros.train.flops import torch_flops
@@ -173,8 +173,7 @@ def run(args: argparse.Namespace) -> int:
               + ("" if math.isnan(v.bright_false_positive) else f" bright flagged {100 * v.bright_false_positive:.1f} %"),
               flush=True)
 
-    augment = AugmentConfig.none() if args.no_augment else AugmentConfig(
-        **({} if args.zoom is None else {"scale_range": args.zoom}))
+    augment = _augment(args)
     result = train(config, training, validation_images, augment=augment, log=log)  # type: ignore[arg-type]
     final = result.final
     data_description = "; ".join(described)
@@ -212,11 +211,17 @@ def _train_config(args: argparse.Namespace) -> TrainConfig:
     return config
 
 
+def _augment(args: argparse.Namespace) -> AugmentConfig:
+    from caustic_ros.train.augment import AugmentConfig
+
+    return AugmentConfig.none() if args.no_augment else AugmentConfig(
+        **({} if args.zoom is None else {"scale_range": args.zoom}))
+
+
 def _run_widening_ablation(args: argparse.Namespace) -> int:
     import json
 
     from caustic_ros.synth.seabed import SCENE_FAMILIES
-    from caustic_ros.train.augment import AugmentConfig
     from caustic_ros.train.widening_ablation import run_widening_ablation
 
     if args.data or not args.synthetic or args.synthetic == "all":
@@ -239,8 +244,7 @@ def _run_widening_ablation(args: argparse.Namespace) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
-    augment = AugmentConfig.none() if args.no_augment else AugmentConfig(
-        **({} if args.zoom is None else {"scale_range": args.zoom}))
+    augment = _augment(args)
     result = run_widening_ablation(config, families, args.synthetic_frames, size=args.synthetic_size,
                                    seed=args.seed, augment=augment,
                                    log=lambda line: print(line, flush=True))
