@@ -62,3 +62,17 @@ def test_the_ablation_command_wants_a_json_report_and_synthetic_families(tmp_pat
     assert main(["train", "--synthetic", "pebbles", "--widen", "shade", "--output", str(tmp_path / "m.onnx")]) == 1
     assert "not a light-field architecture" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+def test_a_light_field_training_records_the_widening_it_was_given(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    from caustic_ros.core.segmentation import OnnxSegmenter
+
+    output = tmp_path / "gain.onnx"
+    assert main(["train", "--synthetic", "pebbles", "--synthetic-frames", "3", "--synthetic-size", "96x72",
+                 "--arch", "causticnet_gain", "--widen", "shade,oblique", "--epochs", "1", "--samples-per-epoch",
+                 "8", "--batch-size", "4", "--patch-size", "64", "--validate-every", "2", "--threads", "1",
+                 "--output", str(output)]) == 0
+    card = (tmp_path / "gain.md").read_text()
+    assert "world widened by oblique, shade" in card and "--widen oblique,shade" in card
+    assert "world widened by oblique, shade" in OnnxSegmenter(output).metadata["caustic_ros.train.dataset"]
