@@ -221,7 +221,6 @@ def _augment(args: argparse.Namespace) -> AugmentConfig:
 def _run_widening_ablation(args: argparse.Namespace) -> int:
     import json
 
-    from caustic_ros.synth.seabed import SCENE_FAMILIES
     from caustic_ros.train.widening_ablation import run_widening_ablation
 
     if args.data or not args.synthetic or args.synthetic == "all":
@@ -235,10 +234,6 @@ def _run_widening_ablation(args: argparse.Namespace) -> int:
         msg = f"{output} exists; pass --overwrite to replace it"
         raise ConfigError(msg)
     families = tuple(name.strip() for name in args.synthetic.split(",") if name.strip())
-    unknown = [family for family in families if family not in SCENE_FAMILIES]
-    if unknown:
-        msg = f"unknown scene families {', '.join(unknown)}; known: {', '.join(SCENE_FAMILIES)}"
-        raise ConfigError(msg)
     config = _train_config(args)
     if args.threads:
         import torch

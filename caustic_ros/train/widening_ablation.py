@@ -18,6 +18,7 @@ from pathlib import Path
 
 from caustic_ros.core.metrics import SegmentationScores
 from caustic_ros.errors import ConfigError
+from caustic_ros.evaluation.mask_evaluation import percent
 from caustic_ros.synth.scene import WIDENING_FACTORS
 from caustic_ros.train.augment import AugmentConfig
 from caustic_ros.train.trainer import TrainConfig
@@ -71,7 +72,7 @@ class AblationResult:
                 if reference is not None and row is not reference:
                     delta = f" ({100 * (scores.caustic_f1 - getattr(reference, world).caustic_f1):+.1f})"
                 cells.append(f"{100 * scores.caustic_f1:>6.2f}%{delta:<8}")
-                cells.append(_percent(scores.bright_false_positive))
+                cells.append(percent(scores.bright_false_positive))
             lines.append(f"{row.variant:<28} {cells[0]:>25} {cells[1]:>8} {cells[2]:>26} {cells[3]:>8}")
         lines.append("(in brackets: points against 'all'; a factor helps where leaving it out lowers the score)")
         return tuple(lines)
@@ -82,10 +83,6 @@ class AblationResult:
                 "variants": [{"variant": row.variant, "factors": sorted(row.factors), "minutes": row.minutes,
                               "default_world": dataclasses.asdict(row.default_world),
                               "wide_world": dataclasses.asdict(row.wide_world)} for row in self.rows]}
-
-
-def _percent(value: float) -> str:
-    return "n/a" if value != value else f"{100 * value:.1f}%"
 
 
 def run_widening_ablation(config: TrainConfig, families: Sequence[str], frames: int, *, size: tuple[int, int],
@@ -99,8 +96,8 @@ def run_widening_ablation(config: TrainConfig, families: Sequence[str], frames: 
     fully widened world.
 
     Raises:
-        ConfigError: ``config`` is not a light-field architecture, or no family is left
-            to score on.
+        ConfigError: ``config`` is not a light-field architecture, an unknown family, or
+            no family left to score on.
     """
     from caustic_ros.evaluation.mask_evaluation import FrameEvaluation, FrameEvaluationConfig
     from caustic_ros.synth.seabed import SCENE_FAMILIES
@@ -112,6 +109,10 @@ def run_widening_ablation(config: TrainConfig, families: Sequence[str], frames: 
     info = architecture_info(config.architecture)
     if info.output != "log_gain":
         msg = f"the widening ablation trains light-field models; {config.architecture} is not one"
+        raise ConfigError(msg)
+    unknown = [family for family in families if family not in SCENE_FAMILIES]
+    if unknown:
+        msg = f"unknown scene families {', '.join(unknown)}; known: {', '.join(SCENE_FAMILIES)}"
         raise ConfigError(msg)
     held_out = tuple(family for family in SCENE_FAMILIES if family not in families)
     if not held_out:

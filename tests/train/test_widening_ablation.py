@@ -47,6 +47,8 @@ def test_the_ablation_refuses_a_mask_only_architecture_and_a_split_with_nothing_
     with pytest.raises(ConfigError, match="light-field"):
         run_widening_ablation(TrainConfig(**{**TINY, "architecture": "causticnet"}), TRAINED, 6, size=(96, 72),
                               seed=2)
+    with pytest.raises(ConfigError, match="unknown scene families kelp"):
+        run_widening_ablation(TrainConfig(**TINY), ("pebbles", "kelp"), 6, size=(96, 72), seed=2)
     with pytest.raises(ConfigError, match="leave at least one out"):
         run_widening_ablation(TrainConfig(**TINY), (*TRAINED, "boulders"), 6, size=(96, 72), seed=2)
 
