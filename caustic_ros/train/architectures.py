@@ -33,6 +33,7 @@ ARCHITECTURES = (
     "causticnet",
     "causticnet_video",
     "causticnet_gain",
+    "causticnet_gain_fullres",
     "unet",
     "segnet",
     "fcn_resnet50",
@@ -77,6 +78,7 @@ _INFO = {
     # Padded to a multiple of its coarsest stride: an odd-sized input made the stride-2
     # stages sample the last row and column unevenly, a line along the border of the mask.
     "causticnet_gain": ArchitectureInfo("causticnet_gain", "log_gain", 8, False),
+    "causticnet_gain_fullres": ArchitectureInfo("causticnet_gain_fullres", "log_gain", 8, False),
     "unet": ArchitectureInfo("unet", "probability", 16, True),
     "segnet": ArchitectureInfo("segnet", "probability", 32, True),
     "fcn_resnet50": ArchitectureInfo("fcn_resnet50", "logits2", 1, True),
@@ -112,6 +114,8 @@ def build_model(name: str = DEFAULT_ARCHITECTURE) -> nn.Module:
         return CausticNet(in_channels=4)
     if name == "causticnet_gain":
         return CausticNet()
+    if name == "causticnet_gain_fullres":
+        return CausticNet(full_resolution_head=True)
     if name == "unet":
         return UNet()
     if name == "segnet":
@@ -179,11 +183,16 @@ class CausticNet(nn.Module):
       white stone, shell or target).
     * decoder: 1x1 projection to the skip's width, bilinear upsampling, addition and a
       separable block, back to 1/2, then a 1-channel logit that is bilinearly upsampled to the input size.
+    * optional full-resolution head: a 3x3 convolution over the image and the upsampled
+      logit (8 ch) and a 1x1 back to one channel, added to the upsampled logit. The 1/2
+      resolution logit blurs the edges of 2-6 px lines, which a field divided out of the
+      frame leaves as bright fringes; the head puts them back where the frame's own edges
+      are. Its last layer starts at zero, so training starts from the plain network.
 
     Every upsampling uses the skip's own size, so any ``H, W`` works (no padding).
     """
 
-    def __init__(self, width: int = 16, in_channels: int = 3) -> None:
+    def __init__(self, width: int = 16, in_channels: int = 3, *, full_resolution_head: bool = False) -> None:
         super().__init__()
         c1, c2, c3 = width, 2 * width, 4 * width
         self.stem = _conv_bn_relu(in_channels, c1, stride=2)                                     # 1/2
@@ -198,6 +207,12 @@ class CausticNet(nn.Module):
         self.project2 = nn.Sequential(nn.Conv2d(c2, c1, 1, bias=False), nn.BatchNorm2d(c1))
         self.fuse1 = SeparableBlock(c1, c1)
         self.head = nn.Conv2d(c1, 1, 1)
+        self.full_resolution_head: nn.Module | None = None
+        if full_resolution_head:
+            last = nn.Conv2d(8, 1, 1)
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
+            self.full_resolution_head = nn.Sequential(_conv_bn_relu(in_channels + 1, 8), last)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         half = self.stem(image)                      # (N, c1, H/2, W/2)
@@ -209,8 +224,10 @@ class CausticNet(nn.Module):
         quarter = self.fuse2(F.relu(up + quarter))
         up = F.interpolate(self.project2(quarter), size=half.shape[-2:], mode="bilinear", align_corners=False)
         half = self.fuse1(F.relu(up + half))
-        logit = self.head(half)
-        return F.interpolate(logit, size=image.shape[-2:], mode="bilinear", align_corners=False)
+        logit = F.interpolate(self.head(half), size=image.shape[-2:], mode="bilinear", align_corners=False)
+        if self.full_resolution_head is None:
+            return logit
+        return logit + self.full_resolution_head(torch.cat([image, logit], dim=1))
 
 
 # --------------------------------------------------------------------------------------

@@ -32,7 +32,7 @@ def test_light_architectures_return_one_logit_per_pixel(name: str) -> None:
     output = _forward(name, 64, 64)
     assert output.shape == (1, 1, 64, 64)
     assert torch.isfinite(output).all()
-    assert architecture_info(name).output == ("log_gain" if name == "causticnet_gain" else "probability")
+    assert architecture_info(name).output == ("log_gain" if name.startswith("causticnet_gain") else "probability")
 
 
 def test_a_light_field_network_reads_its_log_gain_as_the_mask_logit_at_the_threshold() -> None:
@@ -43,6 +43,25 @@ def test_a_light_field_network_reads_its_log_gain_as_the_mask_logit_at_the_thres
     assert abs(float(logit[0, 0, 0, 0])) < 1e-5
     assert float(logit[0, 0, 0, 1]) > 0 > float(logit[0, 0, 0, 2])
     assert architecture_info("causticnet_gain").size_multiple == 8
+
+
+def test_the_full_resolution_head_starts_as_the_plain_network_and_stays_real_time() -> None:
+    torch.manual_seed(0)
+    model = build_model("causticnet_gain_fullres").eval()
+    image = torch.rand(1, 3, 48, 64)
+    with torch.no_grad():
+        with_head = model(image)
+        head, model.full_resolution_head = model.full_resolution_head, None
+        without_head = model(image)
+    assert torch.equal(with_head, without_head)
+    # Once trained, the head changes the field at full resolution.
+    torch.nn.init.normal_(head[-1].weight)
+    model.full_resolution_head = head
+    with torch.no_grad():
+        assert not torch.allclose(model(image), without_head)
+    assert architecture_info("causticnet_gain_fullres").size_multiple == 8
+    plain = torch_flops(build_model("causticnet_gain"), 480, 640).flops
+    assert plain < torch_flops(model, 480, 640).flops < 1.5 * plain
 
 
 @pytest.mark.slow
