@@ -190,10 +190,10 @@ def widened_scene(config: SceneConfig, rng: np.random.Generator,
     One draw each, per scene: a third of the scenes are seen obliquely (30-65 degrees from
     nadir, the water column and its veiling light in the upper frame); a quarter lie in
     deeper water (3-6 m, the camera as high above the seabed as before: the same waves give
-    softer, fainter caustics); a quarter are over-exposed (caustic
-    cores clip); vignetting spans 0.05-0.6; half have patches of shade on the seabed (no
-    direct sun there, so no caustics, next to sunlit sand); and half wear the texture of
-    real seabeds over their procedural one (:attr:`SeabedSpec.natural_texture`).
+    softer, fainter caustics); a quarter are over-exposed (caustic cores clip); vignetting
+    spans 0.05-0.6; half have patches of shade on the seabed (no direct sun there, so no
+    caustics, next to sunlit sand); and half wear the texture of real seabeds over their
+    procedural one (:attr:`SeabedSpec.natural_texture`).
 
     Every draw is made whichever ``factors`` are on, so leaving one out changes only what
     it changes: the same scenes, frame for frame, otherwise.
