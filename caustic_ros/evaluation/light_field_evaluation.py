@@ -47,7 +47,7 @@ import numpy as np
 
 from caustic_ros.core.light_field import flattened, local_mean_flattened, luminance, refined_gain, to_linear
 from caustic_ros.core.metrics import BAND_SIGMAS_PX, band_pass_correlation
-from caustic_ros.evaluation.report import format_table
+from caustic_ros.evaluation.report import format_table, scored_rows
 
 #: A true caustic pixel is still lit when its flattened luminance is at least this times the reference's.
 RESIDUAL_RATIO = 1.25
@@ -191,9 +191,7 @@ class FlatteningTable:
     def from_counts(cls, per_family: Mapping[str, Mapping[str, FlatteningCounts]],
                     totals: Mapping[str, FlatteningCounts]) -> FlatteningTable:
         """The table of ``per_family`` counts (family -> method -> counts), then ``totals`` as ``all``."""
-        return cls(tuple(FlatteningRow(label, method, count.scores())
-                         for label, counts in [*per_family.items(), ("all", totals)]
-                         for method, count in counts.items()))
+        return cls(tuple(FlatteningRow(*row) for row in scored_rows(per_family, totals)))
 
     def scores(self, label: str, method: str) -> FlatteningScores | None:
         """The figures of ``method`` on ``label`` (a family or ``all``); None where it was not scored."""

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from caustic_ros.core.metrics import BOUNDARY_TOLERANCE_PX, ConfusionCounts, SegmentationScores
+from caustic_ros.evaluation.report import scored_rows
 
 if TYPE_CHECKING:
     import numpy as np
@@ -278,9 +279,7 @@ class ScoreTable:
     def from_counts(cls, per_family: Mapping[str, Mapping[str, ConfusionCounts]],
                     totals: Mapping[str, ConfusionCounts]) -> ScoreTable:
         """The table of ``per_family`` counts (family -> method -> counts), then ``totals`` as ``all``."""
-        return cls(tuple(ScoreRow(label, method, count.scores())
-                         for label, counts in [*per_family.items(), ("all", totals)]
-                         for method, count in counts.items()))
+        return cls(tuple(ScoreRow(*row) for row in scored_rows(per_family, totals)))
 
     def scores(self, label: str, method: str) -> SegmentationScores:
         """The scores of ``method`` on ``label`` (a family or ``all``)."""

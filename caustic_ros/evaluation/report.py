@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
 
 
 def format_table(rows: Sequence[Sequence[str]]) -> tuple[str, ...]:
@@ -24,3 +25,12 @@ def format_table(rows: Sequence[Sequence[str]]) -> tuple[str, ...]:
 
     header = line(rows[0])
     return (header, "-" * len(header), *(line(row) for row in rows[1:]))
+
+
+def scored_rows(per_family: Mapping[str, Mapping[str, Any]], totals: Mapping[str, Any]
+                ) -> Iterator[tuple[str, str, Any]]:
+    """``(family, method, counts.scores())`` of per-family counts (family -> method -> counts
+    with a ``scores()``), then of ``totals`` as family ``all``: the rows of a results table."""
+    for label, counts in [*per_family.items(), ("all", totals)]:
+        for method, count in counts.items():
+            yield label, method, count.scores()
