@@ -197,8 +197,6 @@ class OnnxSegmenter:
         self.inference_scale = inference_scale
         self.inference_long_side = inference_long_side
         contract = self.contract
-        #: A light-field model's mask threshold: caustic where the gain is at least 1 + this.
-        self.gain_threshold = GAIN_THRESHOLD
         self._mean = np.asarray(contract.mean, np.float32).reshape(1, 3, 1, 1)
         self._inv_std = (1.0 / np.asarray(contract.std, np.float32)).reshape(1, 3, 1, 1)
 
@@ -248,15 +246,15 @@ class OnnxSegmenter:
         return self.contract.output == "log_gain"
 
     def working_probability(self, bgr: np.ndarray, reference: np.ndarray | None = None, *,
-                            full_frame: bool = False) -> np.ndarray:
+                            full_frame: bool = False, gain_threshold: float = GAIN_THRESHOLD) -> np.ndarray:
         """Probability of an image already at the working size (see :meth:`probability`).
 
         ``full_frame`` runs one pass even where the segmenter is set to the sliding window.
-        A light-field model's probability is the mask confidence at :attr:`gain_threshold`
+        A light-field model's probability is the mask confidence at ``gain_threshold``
         (:func:`~caustic_ros.core.light_field.gain_confidence`).
         """
         plane = self.working_output(bgr, reference, full_frame=full_frame)
-        return gain_confidence(plane, self.gain_threshold) if self.predicts_gain else plane
+        return gain_confidence(plane, gain_threshold) if self.predicts_gain else plane
 
     def working_output(self, bgr: np.ndarray, reference: np.ndarray | None = None, *,
                        full_frame: bool = False) -> np.ndarray:

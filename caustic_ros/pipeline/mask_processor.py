@@ -206,17 +206,19 @@ class MaskProcessor:
             assert isinstance(self.segmenter, OnnxSegmenter)
             bgr = to_bgr8(image)
             working = self.segmenter.to_working_size(bgr)
+            gain_threshold = self.config.gain_threshold
             if stamp_s is None or not self.temporal:
-                probability = self.single.working_probability(working)
+                probability = self.single.working_probability(working, gain_threshold=gain_threshold)
             else:
                 history = self.history(stream)
-                # The registration was tuned on the full-frame first pass; 128 px tiles of a
-                # 320 px image would see too little of each caustic cell.
+                # The registration was tuned on the full-frame first pass (128 px tiles of a
+                # 320 px image would see too little of each caustic cell) at the default gain
+                # threshold, which a mask threshold chosen for the output leaves as it was.
                 reference = history.reference(working, stamp_s, self.single.working_probability(
                     _shrink(working, FIRST_PASS_LONG_SIDE), full_frame=True))
                 depth = history.depth
                 probability = (self.segmenter.working_probability(working, reference) if depth
-                               else self.single.working_probability(working))
+                               else self.single.working_probability(working, gain_threshold=gain_threshold))
             if probability.shape != bgr.shape[:2]:
                 probability = cv2.resize(probability, (bgr.shape[1], bgr.shape[0]), interpolation=cv2.INTER_LINEAR)
         elif self.predicts_gain:

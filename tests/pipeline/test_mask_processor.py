@@ -74,6 +74,16 @@ def test_no_earlier_frames_means_every_frame_goes_to_the_single_image_model(vide
         assert np.array_equal(result.mask > 0, single.probability(frame.image) >= 0.5)
 
 
+def test_the_single_image_models_masks_follow_the_gain_threshold(video_model, dive):
+    stricter = MaskProcessor(MaskConfig(model_path=str(video_model), gain_threshold=0.8, threads=1))
+    _, frame = dive[-1]
+    photo = stricter.process(frame.image)
+    single = OnnxSegmenter(default_model_path(), threads=1)
+    # The same decision up to where resampling the field and the confidence differ: edges.
+    assert np.mean((photo.mask > 0) == (single.log_gain(frame.image) >= np.float32(np.log(1.8)))) > 0.995
+    assert 0 < np.count_nonzero(photo.mask) < np.count_nonzero(single.probability(frame.image) >= 0.5)
+
+
 def test_the_first_pass_runs_full_frame_even_with_the_sliding_window(video_model, dive):
     tiled = MaskProcessor(MaskConfig(model_path=str(video_model), sliding_window=True, threads=1))
     full = MaskProcessor(MaskConfig(model_path=str(video_model), threads=1))
