@@ -308,7 +308,7 @@ def test_the_corrector_node_publishes_corrected_keyframes_that_differ_only_where
 
     sequence, samples = rendered_dive
     log = tmp_path / "corrector.log"
-    process = start([*CORRECTOR_NODE, "--ros-args", "-p", "keyframe_interval_s:=0.5"], domain_id, log)
+    process = start([*CORRECTOR_NODE, "--ros-args", "-p", "keyframe_interval_s:=0.4"], domain_id, log)
     corrected: list[Any] = []
     replaced: list[Any] = []
     peer.node.create_subscription(Image, "/stereo/left/image_corrected", corrected.append, reliable_qos(10))
@@ -318,10 +318,13 @@ def test_the_corrector_node_publishes_corrected_keyframes_that_differ_only_where
         driver = Driver(peer, masks=True)
         assert peer.spin_until(lambda: driver.connected() or process.poll() is not None, 40.0), log.read_text()
         peer.spin_for(1.0)
-        for sample in samples[:11]:  # 1.0 s: keyframes at 0, 0.5 and 1.0 s
+        # 1.2 s: keyframes at 0, 0.4, 0.8 and 1.2 s, three with an earlier source; two must come
+        # back, so that one keyframe the node is too busy to take does not decide the test.
+        for sample in samples[:13]:
             sent[driver.send(sequence, sample)] = sample.left.image
             peer.spin_for(0.2)
-        assert peer.spin_until(lambda: len(corrected) >= 2 and len(replaced) >= 2, 30.0), log.read_text()
+        assert peer.spin_until(lambda: len(corrected) >= 2 and len(replaced) >= 2, 30.0), \
+            (len(corrected), len(replaced), log.read_text())
         assert process.poll() is None
     finally:
         stop(process)
