@@ -209,10 +209,11 @@ class CausticNet(nn.Module):
         self.head = nn.Conv2d(c1, 1, 1)
         self.full_resolution_head: nn.Module | None = None
         if full_resolution_head:
-            last = nn.Conv2d(8, 1, 1)
+            head_width = 8
+            last = nn.Conv2d(head_width, 1, 1)
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
-            self.full_resolution_head = nn.Sequential(_conv_bn_relu(in_channels + 1, 8), last)
+            self.full_resolution_head = nn.Sequential(_conv_bn_relu(in_channels + 1, head_width), last)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         half = self.stem(image)                      # (N, c1, H/2, W/2)
