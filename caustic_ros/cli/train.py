@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--widen", type=_widening, default=None, metavar="FACTORS",
                         help="light-field architectures: the widenings of the synthetic world, comma-separated "
                              "from oblique, deep, overexposed, vignetting, shade, natural_texture, or 'all' or "
-                             "'none' (default: all but natural_texture)")
+                             "'none' (default: shade)")
     parser.add_argument("--widening-ablation", action="store_true",
                         help="instead of one model, train one light-field model per widening of the world (all, "
                              "none, all but each) on the --synthetic families and score each on the others; "

@@ -157,11 +157,11 @@ def sample_scene_config(family: str, rng: np.random.Generator, *, depth_range_m:
 
 #: What :func:`widened_scene` can change, each towards what real dive footage shows.
 WIDENING_FACTORS: tuple[str, ...] = ("oblique", "deep", "overexposed", "vignetting", "shade", "natural_texture")
-#: The factors light-field training widens by unless told otherwise. Natural texture is left
-#: out: trained with it, the network became cautious and scored lower on held-out families
-#: in both worlds (the shipped model's card has the figures); evaluation's widened world
-#: keeps it, as the broadest test.
-TRAINING_WIDENING: tuple[str, ...] = tuple(factor for factor in WIDENING_FACTORS if factor != "natural_texture")
+#: The factors light-field training widens by unless told otherwise. Only shade: without it
+#: the network takes sunlit patches for caustic light; every other factor lowered the
+#: held-out scores in both worlds (the shipped model's card has the figures). Evaluation's
+#: widened world keeps them all, as the broadest test.
+TRAINING_WIDENING: tuple[str, ...] = ("shade",)
 
 
 def parse_widening(text: str) -> frozenset[str]:
