@@ -158,8 +158,8 @@ def sample_scene_config(family: str, rng: np.random.Generator, *, depth_range_m:
 #: What :func:`widened_scene` can change, each towards what real dive footage shows.
 WIDENING_FACTORS: tuple[str, ...] = ("oblique", "deep", "overexposed", "vignetting", "shade", "natural_texture")
 #: The factors light-field training widens by unless told otherwise. Only shade: without it
-#: the network takes sunlit patches for caustic light; every other factor lowered the
-#: held-out scores in both worlds (the shipped model's card has the figures). Evaluation's
+#: the network takes sunlit patches for caustic light; the others lowered the held-out
+#: scores or did not move them (the shipped model's card has the figures). Evaluation's
 #: widened world keeps them all, as the broadest test.
 TRAINING_WIDENING: tuple[str, ...] = ("shade",)
 
