@@ -193,10 +193,18 @@ def test_the_feature_node_takes_masks_from_topics_and_refuses_a_pair_of_differen
         assert peer.spin_until(lambda: driver.connected() or process.poll() is not None, 40.0), \
             (tmp_path / "feature.log").read_text()
         peer.spin_for(1.0)
+        sent = []
         for sample in samples[:4]:
-            driver.send(sequence, sample)
+            sent.append(driver.send(sequence, sample))
             peer.spin_for(0.15)
-        assert peer.spin_until(lambda: len(features) >= 3, 20.0), (tmp_path / "feature.log").read_text()
+
+        def answered() -> set[int]:
+            return {m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in features}
+
+        # Every pair sent is answered before the broken one goes out, so a late answer to a good
+        # pair cannot be taken for an answer to the broken one.
+        assert peer.spin_until(lambda: set(sent) <= answered(), 20.0), \
+            (len(features), (tmp_path / "feature.log").read_text())
         count = len(features)
         driver.send(sequence, samples[5], right_image=samples[5].right.image[:200])
         peer.spin_for(1.0)
@@ -213,8 +221,8 @@ def test_the_feature_node_takes_masks_from_topics_and_refuses_a_pair_of_differen
         # image can overtake its camera_info, an earlier failure that would take the log line.
         assert peer.spin_until(lambda: "differ in size" in last_error(), 10.0), last_error()
         assert len(features) == count  # nothing published for the broken pair
-        driver.send(sequence, samples[6])
-        assert peer.spin_until(lambda: len(features) > count, 10.0)  # and the node carries on
+        carried_on = driver.send(sequence, samples[6])
+        assert peer.spin_until(lambda: carried_on in answered(), 10.0)  # and the node carries on
         assert process.poll() is None
     finally:
         stop(process)
