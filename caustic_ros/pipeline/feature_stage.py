@@ -1,4 +1,4 @@
-"""The features stage: caustic-free features of a stereo pair, in VINS-Fusion's message layout.
+"""The features stage: caustic-free features of a stereo pair (or a single camera), in VINS-Fusion's layout.
 
 Per pair the left camera's :class:`~caustic_ros.core.feature_tracker.FeatureTracker`
 follows its features off the caustic mask the mask stage made (paper Sec. 3.2.2: detection
@@ -7,7 +7,9 @@ only where the mask says clean), and
 image. It publishes ``<rig>/features`` (``sensor_msgs/PointCloud``): the left features as
 camera 0 and their right-image matches as camera 1 under the same id, each with its
 undistorted normalised point, raw pixel, the normalised-plane velocity VINS-Fusion's
-tracker computes, and the stereo-triangulated point in the left optical frame.
+tracker computes, and the stereo-triangulated point in the left optical frame. A single
+camera publishes ``<cam>/features`` in the same layout, every feature camera 0 with its point
+channels zero, as VINS-Mono's, OpenVINS's and ORB-SLAM3's monocular front ends read it.
 """
 
 from __future__ import annotations
@@ -51,6 +53,8 @@ class FeatureCounts:
     pairs: int = 0
     features_sum: int = 0
     stereo_sum: int = 0
+    #: Features of single-camera frames, which have no right image to be matched in.
+    mono_features_sum: int = 0
     counts: list[int] = dataclasses.field(default_factory=list)
 
 
@@ -85,6 +89,8 @@ class FeatureStage:
                 calibration that is not a rectified pair.
             ConfigError: a mask of another size than its image.
         """
+        if pair.right is None:
+            return self._process_mono(pair)
         calibration = self._calibration_for(pair)
         left_mask = _mask_of(pair.left_results.get(self.masks_stage))
         right_mask = _mask_of(pair.right_results.get(self.masks_stage))
@@ -94,9 +100,7 @@ class FeatureStage:
             raise GeometryError(msg)
         # The left luminance once, for the tracker and the stereo matching both.
         left_grey = grey_image(pair.left.image)
-        left_masks = pair.left_results.get(self.masks_stage)
-        left = self.tracker.track(left_grey, left_mask, pair.left.stamp_s,
-                                  None if left_masks is None else getattr(left_masks, "gain", None))
+        left = self._track_left(pair, left_grey, left_mask)
         stereo = stereo_correspondences(left_grey, pair.right.image, left, calibration, left_mask=left_mask,
                                         right_mask=right_mask, config=self.config)
         left_uv = left.points.astype(np.float64)
@@ -107,12 +111,39 @@ class FeatureStage:
         output = Output(self.namespace, "features", FEATURE_CLOUD, cloud, pair.stamp_ns, pair.left.frame_id)
         return StageResult(value=value, outputs=(output,))
 
+    def _process_mono(self, pair: StereoFrame) -> StageResult:
+        """A single camera's frame: its tracked features as camera 0, the point channels zero
+        (nothing to triangulate from one view), under the camera's own namespace."""
+        model = pair.left.camera_model
+        if model is None:
+            msg = f"features need the calibration: no {pair.left.camera}/camera_info before this frame"
+            raise GeometryError(msg)
+        left_grey = grey_image(pair.left.image)
+        left = self._track_left(pair, left_grey, _mask_of(pair.left_results.get(self.masks_stage)))
+        left_uv = left.points.astype(np.float64)
+        left_norm = model.undistort_points(left_uv)
+        cloud = FeatureCloud(feature_ids=left.ids.copy(), camera_ids=np.zeros(len(left), np.int64),
+                             normalised=left_norm, pixels=left_uv,
+                             velocities=self._normalised_velocities(pair.left.stamp_s, left.ids, left_norm),
+                             points=np.zeros((len(left), 3)))
+        self._count(left, None)
+        value = StereoFeatureSet(left=left, ids=left.ids, left_uv=left_uv,
+                                 right_uv=np.full_like(left_uv, np.nan), cloud=cloud)
+        output = Output(self.namespace, "features", FEATURE_CLOUD, cloud, pair.stamp_ns, pair.left.frame_id)
+        return StageResult(value=value, outputs=(output,))
+
+    def _track_left(self, pair: StereoFrame, grey: np.ndarray, mask: np.ndarray | None) -> Features:
+        masks = pair.left_results.get(self.masks_stage)
+        return self.tracker.track(grey, mask, pair.left.stamp_s, None if masks is None else getattr(masks, "gain", None))
+
     def summary(self) -> dict[str, Any]:
         counts = self.counts
+        stereo_features = counts.features_sum - counts.mono_features_sum
         return {"pairs": counts.pairs,
                 "features_per_frame_mean": counts.features_sum / counts.pairs if counts.pairs else None,
                 "features_per_frame_median": float(np.median(counts.counts)) if counts.counts else None,
-                "stereo_matched_share": counts.stereo_sum / counts.features_sum if counts.features_sum else None,
+                # None for a single camera: there is no right image to match in.
+                "stereo_matched_share": counts.stereo_sum / stereo_features if stereo_features else None,
                 "tracker_restarts": self.tracker.restarts}
 
     def _calibration_for(self, pair: StereoFrame) -> StereoCalibration:
@@ -164,10 +195,13 @@ class FeatureStage:
         self._previous = (stamp_s, ids.copy(), normalised.copy())
         return velocities
 
-    def _count(self, left: Features, matched: np.ndarray) -> None:
+    def _count(self, left: Features, matched: np.ndarray | None) -> None:
         self.counts.pairs += 1
         self.counts.features_sum += len(left)
-        self.counts.stereo_sum += int(matched.sum())
+        if matched is None:
+            self.counts.mono_features_sum += len(left)
+        else:
+            self.counts.stereo_sum += int(matched.sum())
         self.counts.counts.append(len(left))
 
 

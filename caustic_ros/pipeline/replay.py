@@ -36,7 +36,8 @@ from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor, MaskR
 from caustic_ros.pipeline.output_messages import MESSAGE_TYPE_NAMES, MessageTypes, output_message
 from caustic_ros.pipeline.params import normalize_camera
 from caustic_ros.pipeline.stage import Frame, MaskStage, StageResult
-from caustic_ros.pipeline.stereo_runner import CameraPair, StereoRunner, StereoStage, stereo_rigs
+from caustic_ros.pipeline.stage_registry import STEREO_ONLY
+from caustic_ros.pipeline.stereo_runner import CameraPair, StereoRunner, StereoStage, camera_rigs
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
@@ -507,6 +508,8 @@ def replay_bag(input_path: str | Path, output_path: str | Path, *, config: Repla
                     lost = "an unknown number of" if damage.lost_messages is None else str(damage.lost_messages)
                     warn(f"input is damaged: {damage.reason}; {damage.unreadable_bytes} bytes unreadable, "
                          f"{lost} messages lost; the readable part was processed")
+                if stereo is not None:
+                    _warn_of_refused_pairs(stereo, warn)
                 summary = _summarise(input_path, output_path, bag.format.value, bag.byte_identical, messages_in,
                                      writer.message_count, stage, damage, time.perf_counter() - start, processor,
                                      config.workers, warnings)
@@ -548,16 +551,21 @@ def _copy_and_mask(bag: Bag, writer: BagWriter, stage: _MaskStage, progress: Rep
 
 def _stereo_runner(config: ReplayConfig, streams: Sequence[CameraStream], connections: Sequence[BagConnection],
                    warn: Callable[[str], None]) -> StereoRunner | None:
-    """The stereo stages over every ``<rig>/left`` + ``<rig>/right`` pair of the masked cameras."""
+    """The stereo stages over every ``<rig>/left`` + ``<rig>/right`` pair of the masked cameras,
+    and the features of every other camera on its own."""
     if config.stereo_stages is None:
         return None
-    pairs = stereo_rigs([stream.camera for stream in streams])
-    if not pairs:
-        cameras = ", ".join(stream.camera or "/" for stream in streams)
-        warn(f"no stereo pair (<rig>/left and <rig>/right) among the cameras {cameras}: only masks are made")
-        return None
+    pairs = camera_rigs([stream.camera for stream in streams])
     runner = StereoRunner(pairs, config.stereo_stages, queue_size=config.stereo_queue_size,
                           slop_s=config.stereo_slop_s)
+    mono = [rig.left or "/" for rig in pairs if rig.is_mono]
+    if mono:
+        # What a rig would have run that a single camera cannot: named, so nothing is left out in silence.
+        rig_stages = [stage.name for stage in config.stereo_stages(CameraPair.of("/left", "/right"))]
+        skipped = [name for name in rig_stages if name in STEREO_ONLY]
+        if skipped:
+            warn(f"{', '.join(mono)}: no stereo partner (<rig>/left and <rig>/right), so features only "
+                 f"({' and '.join(skipped)} {'needs' if len(skipped) == 1 else 'need'} a stereo rig)")
     existing = {conn.topic for conn in connections}
     clashes = sorted(f"{pair.namespace}/{name}" for pair, name in runner.outputs()
                      if f"{pair.namespace}/{name}" in existing)
@@ -566,6 +574,16 @@ def _stereo_runner(config: ReplayConfig, streams: Sequence[CameraStream], connec
                f"topic (replay the original recording)")
         raise BagError(msg)
     return runner
+
+
+def _warn_of_refused_pairs(runner: StereoRunner, warn: Callable[[str], None]) -> None:
+    """One line per rig whose stages refused frames, with the last reason: none is lost in silence."""
+    for rig in runner.rigs:
+        failed = runner.counts.failed[rig.namespace]
+        if failed:
+            what = "frames" if rig.is_mono else "stereo pairs"
+            warn(f"{rig.namespace or '/'}: {failed} {what} skipped, nothing made of them; last: "
+                 f"{runner.counts.last_error.get(rig.namespace, '')}")
 
 
 def _stereo_summary(runner: StereoRunner) -> dict[str, dict[str, Any]]:
@@ -739,8 +757,10 @@ class _MaskStage:
         done = self.stereo.offer(frame, {self.stage.name: result.value})
         if done is None:
             return
-        log_time = max(self._log_times.pop((done.pair.left.camera, done.pair.left.stamp_ns), log_time_ns),
-                       self._log_times.pop((done.pair.right.camera, done.pair.right.stamp_ns), log_time_ns))
+        log_time = self._log_times.pop((done.pair.left.camera, done.pair.left.stamp_ns), log_time_ns)
+        if done.pair.right is not None:
+            log_time = max(log_time, self._log_times.pop((done.pair.right.camera, done.pair.right.stamp_ns),
+                                                         log_time_ns))
         for output in done.outputs:
             self.writer.write_message(self.stereo_conns[(done.rig, output.name)], log_time,
                                       output_message(output, self._types))

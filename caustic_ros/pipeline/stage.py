@@ -170,10 +170,14 @@ def stamp_to_ns(stamp: Any) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class StereoFrame:
-    """A left and a right frame matched by stamp, with what earlier stages made of each."""
+    """A left and a right frame matched by stamp, with what earlier stages made of each.
+
+    A single camera (no rig) goes through the same stages as a frame of its own: ``left`` is
+    the camera's frame and ``right`` is None.
+    """
 
     left: Frame
-    right: Frame
+    right: Frame | None
     left_results: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     right_results: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
@@ -181,6 +185,11 @@ class StereoFrame:
     def stamp_ns(self) -> int:
         """The left image's stamp: a stereo output carries the left header."""
         return self.left.stamp_ns
+
+    @property
+    def is_mono(self) -> bool:
+        """A single camera's frame, no right partner."""
+        return self.right is None
 
 
 @dataclasses.dataclass(frozen=True)

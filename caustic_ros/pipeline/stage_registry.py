@@ -19,6 +19,8 @@ STAGE_NAMES = ("masks", "features", "odometry", "correct")
 DEFAULT_STAGES = ("masks", "features", "odometry")
 #: What each stage reads from an earlier one (correct also uses the odometry's poses when it runs).
 REQUIRES = {"features": "masks", "odometry": "features", "correct": "masks"}
+#: The stages a single camera (no rig) cannot run.
+STEREO_ONLY = ("odometry", "correct")
 
 
 def parse_stages(text: str | Sequence[str]) -> tuple[str, ...]:
@@ -44,7 +46,11 @@ def stereo_stage_factory(stages: Sequence[str], *, features: FeatureConfig | Non
                          odometry: StereoOdometryConfig | None = None, odom_frame: str = "odom",
                          correction: CorrectionConfig | None = None,
                          schedule: KeyframeSchedule | None = None) -> Callable[[CameraPair], list[StereoStage]] | None:
-    """``factory(rig)`` -> fresh stereo stages for one rig, in pipeline order, or None when only masks run."""
+    """``factory(rig)`` -> fresh stereo stages for one rig, in pipeline order, or None when only masks run.
+
+    A single camera gets the features stage only: the odometry and the corrector need a rig's
+    two views of one instant (:data:`STEREO_ONLY`).
+    """
     chosen = [name for name in stages if name in ("features", "odometry", "correct")]
     if not chosen:
         return None
@@ -53,6 +59,8 @@ def stereo_stage_factory(stages: Sequence[str], *, features: FeatureConfig | Non
         made: list[StereoStage] = []
         if "features" in chosen:
             made.append(FeatureStage(rig.namespace, features))
+        if rig.is_mono:
+            return made
         if "odometry" in chosen:
             made.append(OdometryStage(rig.namespace, odometry, odom_frame=odom_frame))
         if "correct" in chosen:

@@ -1,5 +1,8 @@
 """Stereo stages in stamp order: pair each rig's frames by stamp, run the stages one after another.
 
+A single camera (a BlueROV2-class vehicle's) is a rig of its own: its frames go through the
+stages that need no partner (features) as they come.
+
 The live node and the replay hand every camera frame (with what the frame stages made of
 it, e.g. its caustic mask) to :meth:`StereoRunner.offer`; once a frame's partner of the
 same rig is there (:class:`~caustic_ros.pipeline.synchronizer.ApproximateTimeSynchronizer`),
@@ -36,15 +39,32 @@ class StereoStage(Protocol):
 
 @dataclasses.dataclass(frozen=True)
 class CameraPair:
-    """A stereo rig's two camera namespaces and the namespace its outputs go to.
+    """A stereo rig's two camera namespaces and the namespace its outputs go to, or a single camera.
 
     ``namespace`` is the cameras' common parent: ``/stereo`` for ``/stereo/left`` and
-    ``/stereo/right``, where ``/stereo/features`` and ``/stereo/odometry`` are published.
+    ``/stereo/right``, where ``/stereo/features`` and ``/stereo/odometry`` are published. A
+    single camera (:meth:`mono`) has no ``right`` and publishes under its own namespace
+    (``/rov/front/features``), as VINS-Mono's and OpenVINS's monocular front ends expect.
     """
 
     left: str
     right: str
     namespace: str
+
+    @classmethod
+    def mono(cls, camera: str) -> CameraPair:
+        """A single camera: its frames go through the stages alone, outputs under ``camera``."""
+        return cls(left=camera, right="", namespace=camera)
+
+    @property
+    def is_mono(self) -> bool:
+        """True for a single camera (no right partner)."""
+        return not self.right
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        """The rig's camera namespaces: left and right, or the single camera."""
+        return (self.left,) if self.is_mono else (self.left, self.right)
 
     @classmethod
     def of(cls, left: str, right: str) -> CameraPair:
@@ -70,6 +90,14 @@ def stereo_rigs(cameras: Sequence[str]) -> tuple[CameraPair, ...]:
     names = set(cameras)
     return tuple(CameraPair.of(camera, camera.removesuffix("/left") + "/right") for camera in sorted(names)
                  if camera.endswith("/left") and camera.removesuffix("/left") + "/right" in names)
+
+
+def camera_rigs(cameras: Sequence[str]) -> tuple[CameraPair, ...]:
+    """Every camera in a rig: the stereo rigs of :func:`stereo_rigs`, then each camera that is
+    in none of them as a single camera (:meth:`CameraPair.mono`), in name order."""
+    stereo = stereo_rigs(cameras)
+    paired = {camera for rig in stereo for camera in rig.cameras}
+    return stereo + tuple(CameraPair.mono(camera) for camera in sorted(set(cameras)) if camera not in paired)
 
 
 @dataclasses.dataclass
@@ -106,8 +134,8 @@ class StereoRunner:
         self.rigs = tuple(rigs)
         self._stages: dict[CameraPair, list[StereoStage]] = {rig: list(stage_factory(rig)) for rig in self.rigs}
         self._syncs = {rig: ApproximateTimeSynchronizer((rig.left, rig.right), queue_size=queue_size, slop_s=slop_s)
-                       for rig in self.rigs}
-        self._rig_of = {camera: rig for rig in self.rigs for camera in (rig.left, rig.right)}
+                       for rig in self.rigs if not rig.is_mono}
+        self._rig_of = {camera: rig for rig in self.rigs for camera in rig.cameras}
         self.counts = StereoCounts()
 
     def stages(self, rig: CameraPair) -> list[StereoStage]:
@@ -128,11 +156,14 @@ class StereoRunner:
         rig = self._rig_of.get(frame.camera)
         if rig is None:
             return None
-        matched = self._syncs[rig].add(frame.camera, frame.stamp_ns, (frame, dict(frame_results)))
-        if matched is None:
-            return None
-        (left, left_results), (right, right_results) = matched.items
-        pair = StereoFrame(left=left, right=right, left_results=left_results, right_results=right_results)
+        if rig.is_mono:
+            pair = StereoFrame(left=frame, right=None, left_results=dict(frame_results))
+        else:
+            matched = self._syncs[rig].add(frame.camera, frame.stamp_ns, (frame, dict(frame_results)))
+            if matched is None:
+                return None
+            (left, left_results), (right, right_results) = matched.items
+            pair = StereoFrame(left=left, right=right, left_results=left_results, right_results=right_results)
         results: dict[str, StageResult] = {}
         outputs: list[Output] = []
         for stage in self._stages[rig]:
@@ -153,5 +184,7 @@ class StereoRunner:
             sync.flush()
 
     def unpaired(self, rig: CameraPair) -> int:
-        """Frames of ``rig`` that found no partner (so far)."""
+        """Frames of ``rig`` that found no partner (so far); a single camera needs none."""
+        if rig.is_mono:
+            return 0
         return sum(self._syncs[rig].counts.unmatched.values())
