@@ -95,6 +95,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"with --cross-family: which splits to run, 1..{len(CROSS_FAMILY_SPLITS)} (default: all)")
     parser.add_argument("--work-dir", type=Path, default=Path("out/cross_family"),
                         help="with --cross-family: where the split models are written")
+    footage = parser.add_argument_group(
+        "real footage", "--footage DIR: a folder of one camera's frames (image files in name order) with its "
+        "calibration becomes a mono dive bag, replayed with masks and features; reported without truth: mask "
+        "coverage and where it falls, features per frame and their spread, track life, tracks fitting one "
+        "fundamental matrix, next to plain GFTT + LK without masks (--model, --threads, --long-side, --examples, "
+        "--json apply). Example: caustic-ros eval --footage frames/ --intrinsics 829.09,829.09,640,360,0.3622,0.2477")
+    footage.add_argument("--footage", type=Path, default=None, metavar="DIR", help="the folder of frames")
+    footage.add_argument("--camera-info", type=Path, default=None, metavar="FILE",
+                         help="with --footage: the camera's calibration (camera_calibration YAML, the frames' size)")
+    footage.add_argument("--intrinsics", default=None, metavar="FX,FY,CX,CY[,K1,K2,...]",
+                         help="with --footage, instead of --camera-info: pixels of the frames' size, then OpenCV's "
+                              "distortion coefficients (k1,k2,p1,p2,k3,...), those left out zero")
+    footage.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="with --footage: frames per second")
     parser.set_defaults(func=run)
 
 
@@ -222,6 +235,22 @@ def run(args: argparse.Namespace) -> int:
 
     width, height = args.size
     stereo = args.features or args.odometry
+    if args.footage is not None:
+        from caustic_ros.evaluation.footage_evaluation import FootageEvaluationConfig, evaluate_footage, write_examples
+
+        if stereo or args.correction or args.video or args.cross_family or args.wide_world:
+            msg = "--footage evaluates a folder of real frames; run it without the synthetic evaluations' options"
+            raise ConfigError(msg)
+        result = evaluate_footage(FootageEvaluationConfig(
+            folder=args.footage, camera_info=args.camera_info, intrinsics=args.intrinsics, rate_hz=args.rate,
+            model_path=args.model, long_side=args.long_side, threads=args.threads, examples=4 if args.examples else 0),
+            announce=lambda line: print(line, flush=True))
+        _print_lines(result.lines())
+        for path in write_examples(result, args.examples) if args.examples else ():
+            print(f"examples: {path}")
+        if args.json:
+            result.write_json(args.json)
+        return 0
     if stereo and (args.video or args.cross_family):
         msg = "--features/--odometry evaluate the stereo stages; run --video or --cross-family on their own"
         raise ConfigError(msg)

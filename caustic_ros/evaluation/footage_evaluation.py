@@ -400,7 +400,9 @@ class FootageEvaluationConfig:
         intrinsics: ``fx,fy,cx,cy[,k1,k2,...]`` (exactly one of the two).
         rate_hz: the footage's frame rate.
         frames: only the first this many frames; None = all.
-        mask: the mask stage's parameters (the replay's defaults).
+        mask: the mask stage's parameters (the replay's defaults), under
+        model_path, long_side: the ONNX model and the longer image side it runs at, where given;
+        threads: onnxruntime threads in all, shared by the replay's workers (0: the replay's choice).
         features: the features stage's (the replay's defaults); the anchor has the same
             budget, spacing, quality level and Lucas–Kanade window.
         workers: frames masked side by side in the replay.
@@ -416,6 +418,9 @@ class FootageEvaluationConfig:
     rate_hz: float = 30.0
     frames: int | None = None
     mask: MaskConfig = dataclasses.field(default_factory=MaskConfig)
+    model_path: str = ""
+    long_side: int | None = None
+    threads: int = 0
     features: FeatureConfig = dataclasses.field(default_factory=lambda: MaskParams(mask=MaskConfig()).stereo.features)
     workers: int = 2
     examples: int = 0
@@ -575,7 +580,10 @@ def write_examples(result: FootageResult, directory: Path) -> list[Path]:
 
 def _replay_config(config: FootageEvaluationConfig, overwrite: bool) -> ReplayConfig:
     """The replay ``caustic-ros replay --stages masks,features`` runs, with ``config``'s stage parameters."""
-    return ReplayConfig(mask=config.mask, workers=config.workers, overwrite=overwrite,
+    overrides: dict[str, Any] = {"model_path": config.model_path or None, "inference_long_side": config.long_side,
+                                 "threads": max(1, config.threads // max(1, config.workers)) if config.threads else None}
+    mask = dataclasses.replace(config.mask, **{key: value for key, value in overrides.items() if value is not None})
+    return ReplayConfig(mask=mask, workers=config.workers, overwrite=overwrite,
                         stereo_stages=stereo_stage_factory(("masks", "features"), features=config.features))
 
 
