@@ -159,11 +159,12 @@ def write_image_folder_bag(files: Sequence[Path], output: str | Path, camera: Ca
         for index, path in enumerate(files):
             image = read_image(path)
             height, width = image.shape[:2]
+            if (width, height) != (camera.width, camera.height) and index == 0:
+                msg = f"frame {path} is {width}x{height}, the calibration is for {camera.width}x{camera.height} images"
+                raise GeometryError(msg)
             if (width, height) != (camera.width, camera.height):
-                what = "calibration" if index == 0 else "first frame"
-                msg = (f"frame {path} is {width}x{height}, the {what} is for {camera.width}x{camera.height}"
-                       + (" images" if index == 0 else ""))
-                raise (GeometryError(msg) if index == 0 else ImageEncodingError(msg))
+                msg = f"frame {path} is {width}x{height}, the frames before it {camera.width}x{camera.height}"
+                raise ImageEncodingError(msg)
             stamp_ns = first_stamp_ns + round(index * 1e9 / rate_hz)
             header = types["std_msgs/msg/Header"](
                 stamp=types["builtin_interfaces/msg/Time"](sec=stamp_ns // 1_000_000_000,
