@@ -91,6 +91,24 @@ def frame_size(path: Path) -> tuple[int, int]:
     return int(image.shape[1]), int(image.shape[0])
 
 
+def _complete_bytes(path: Path) -> bytes:
+    """The file's bytes, refused where a JPEG lacks its end: some libjpeg builds decode a cut-off
+    file into a partly grey frame with no more than a warning.
+
+    Raises:
+        ImageEncodingError: a JPEG without its end-of-image marker, or a file that cannot be read.
+    """
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        msg = f"cannot read image {path}: {exc.strerror or exc}"
+        raise ImageEncodingError(msg) from None
+    if data.startswith(_JPEG_MAGIC) and not data[-64:].rstrip(b"\0").endswith(b"\xff\xd9"):
+        msg = f"cannot read image {path}: the JPEG is cut short (no end-of-image marker)"
+        raise ImageEncodingError(msg)
+    return data
+
+
 def _compressed_payload(path: Path, data: bytes, image: np.ndarray) -> tuple[str, bytes]:
     """``(format, payload)`` of one frame as image_transport's ``compressed`` plugin names it: the
     file's own bytes where they are a JPEG or a PNG of 8-bit grey or BGR pixels, else the decoded
@@ -170,7 +188,7 @@ def write_image_folder_bag(files: Sequence[Path], output: str | Path, camera: Ca
                 stamp=types["builtin_interfaces/msg/Time"](sec=stamp_ns // 1_000_000_000,
                                                            nanosec=stamp_ns % 1_000_000_000),
                 frame_id=frame_id)
-            fmt, payload = _compressed_payload(path, path.read_bytes(), image)
+            fmt, payload = _compressed_payload(path, _complete_bytes(path), image)
             writer.write_message(image_conn, stamp_ns, types["sensor_msgs/msg/CompressedImage"](
                 header=header, format=fmt, data=np.frombuffer(payload, np.uint8)))
             writer.write_message(info_conn, stamp_ns, types["sensor_msgs/msg/CameraInfo"](

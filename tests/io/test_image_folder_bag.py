@@ -87,6 +87,10 @@ def test_bad_folders_frames_and_calibrations_are_refused_in_one_line(tmp_path: P
     (tmp_path / "b.jpg").write_bytes(b"no jpeg")
     with pytest.raises(ImageEncodingError, match="b.jpg"):
         write_image_folder_bag(image_files(tmp_path), tmp_path / "bag1", _camera())
+    whole = cv2.imencode(".jpg", _frame(1))[1].tobytes()
+    (tmp_path / "b.jpg").write_bytes(whole[: len(whole) - 100])  # a copy cut short
+    with pytest.raises(ImageEncodingError, match="cannot read image .*b.jpg"):
+        write_image_folder_bag(image_files(tmp_path), tmp_path / "bag1", _camera())
     (tmp_path / "b.jpg").unlink()
     cv2.imwrite(str(tmp_path / "c.png"), np.zeros((HEIGHT // 2, WIDTH, 3), np.uint8))
     with pytest.raises(ImageEncodingError, match="c.png is 64x24, the frames before it 64x48"):
