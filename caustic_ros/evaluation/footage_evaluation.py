@@ -629,7 +629,9 @@ def _read_replayed(path: Path, namespace: str, frames: int, config: FootageEvalu
             grey = cv2.cvtColor(to_bgr8(image), cv2.COLOR_BGR2GRAY)
             anchored = tracker.track(grey, stamp_ns * 1e-9)
             anchor.append(anchored)
-            mine = clouds.get(stamp_ns) or FrameFeatures.create(stamp_ns * 1e-9, np.zeros((0, 2)), np.zeros(0))
+            mine = clouds.get(stamp_ns)
+            if mine is None:  # a frame the features stage refused: none published
+                mine = FrameFeatures.create(stamp_ns * 1e-9, np.zeros((0, 2)), np.zeros(0))
             ours.append(mine)
             caustic = np.zeros(grey.shape, bool)
             if stamp_ns in masks:
