@@ -67,9 +67,10 @@ OURS_NAME = "masks + features"
 DEFAULT_CAMERA_NAMESPACE = "/camera"
 #: Widest tile of the contact sheet, in pixels.
 SHEET_TILE_WIDTH = 640
-#: ``fx, fy, cx, cy`` and then at most the 8 coefficients of a rational polynomial model.
+#: ``fx, fy, cx, cy`` and then at most the 8 coefficients of a rational polynomial model;
+#: fewer than 5 are padded to plumb_bob's 5, more to rational_polynomial's 8.
 _MAX_INTRINSICS = 12
-_PLUMB_BOB_LENGTHS = (5, 8)
+_DISTORTION_LENGTHS = (5, 8)
 _RANSAC_CONFIDENCE = 0.999
 
 
@@ -127,7 +128,7 @@ def footage_camera(width: int, height: int, *, camera_info: Path | None = None,
     values = parse_intrinsics(intrinsics)
     fx, fy, cx, cy = values[:4]
     coefficients = list(values[4:])
-    length = next(n for n in _PLUMB_BOB_LENGTHS if n >= len(coefficients))
+    length = next(n for n in _DISTORTION_LENGTHS if n >= len(coefficients))
     model = "plumb_bob" if length == 5 else "rational_polynomial"
     return CameraModel.create(width, height, [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
                               coefficients + [0.0] * (length - len(coefficients)), distortion_model=model)
