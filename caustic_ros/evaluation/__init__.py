@@ -22,6 +22,8 @@ Modules:
   (residual caustic light, band-passed fidelity, untouched pixels, ablations, timing);
 - ``reconstruction``: Structure-from-Motion figures with pycolmap (images registered,
   sparse points, reprojection error; the paper's Table 3);
+- ``footage_evaluation``: ``caustic-ros eval --footage``, real frames without truth (made into
+  a mono bag and replayed) against plain GFTT + LK;
 - ``dive_report``: what ``make demo`` shows of a replayed dive (frames, odometry against
   the truth, corrected keyframes);
 - ``report``: table formatting for every result's ``lines()``.
