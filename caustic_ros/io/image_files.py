@@ -34,10 +34,17 @@ def read_image(path: Path) -> np.ndarray:
         raise ImageEncodingError(msg) from None
     image = None
     if data:  # cv2.imdecode raises on an empty buffer instead of returning None
+        # A malformed PNG makes OpenCV's decoder print lines of its own; the error below says it.
+        level = cv2.getLogLevel() if hasattr(cv2, "getLogLevel") else None
+        if level is not None:
+            cv2.setLogLevel(0)
         try:
             image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         except cv2.error:
             image = None
+        finally:
+            if level is not None:
+                cv2.setLogLevel(level)
     if image is None:
         msg = f"cannot read image {path}: not an image OpenCV can decode"
         raise ImageEncodingError(msg)
