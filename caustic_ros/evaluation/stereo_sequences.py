@@ -1,7 +1,9 @@
 """Synthetic stereo sequences with full ground truth, for odometry and feature evaluation.
 
 A sequence is a calibrated stereo rig gliding over (or hovering above) a caustic seabed of
-one family, sampled at a fixed rate. Every sample carries both cameras' caustic frames,
+one family, sampled at a fixed rate; it flies a straight lane at the scene's altitude, or
+one of the survey paths of :mod:`caustic_ros.synth.paths` (lawnmower legs with turns, an
+orbit, a hover with sway) at altitudes of its own. Every sample carries both cameras' caustic frames,
 their caustic-free references (same pose, calm surface), ground-truth masks, depth and
 ``world_T_camera`` poses. Wave time advances with the frame stamps, so consecutive frames
 see the caustic network move on while the seabed stays (paper Sec. 2, Fig. 2.6).
@@ -13,7 +15,7 @@ until a frame is asked for; poses and stamps are known without rendering.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
@@ -21,9 +23,10 @@ from caustic_ros.core.camera_model import CameraModel, StereoCalibration
 from caustic_ros.errors import ConfigError
 from caustic_ros.evaluation.trajectory_metrics import StampedPoses
 from caustic_ros.synth.camera import PinholeCamera, StereoRig, Trajectory
+from caustic_ros.synth.paths import PATH_KINDS, CameraPath, plan_dive
 from caustic_ros.synth.render import SynthFrame, render_frame, safe_altitude
-from caustic_ros.synth.scene import SceneConfig, sample_scene_config
-from caustic_ros.synth.seabed import SCENE_FAMILIES
+from caustic_ros.synth.scene import SceneConfig, evaluation_scene_config
+from caustic_ros.synth.seabed import EVALUATION_FAMILIES, KNOWN_FAMILIES
 
 #: Shortest moving sequence an odometry figure should be computed on: drift needs a few
 #: seconds to show, and the relative pose error is taken over 1 s deltas.
@@ -73,25 +76,27 @@ class StereoSequence:
         seed: the seed the scene, trajectory and sensor noise derive from.
         scene: the rendered scene.
         rig: the two cameras and their baseline.
-        trajectory: the left camera's motion (``speed_mps`` 0 and no wobble when static).
+        trajectory: the left camera's motion (a lane's ``speed_mps`` 0 and no wobble when static).
         rate_hz: frame rate.
         frame_count: number of stereo frames.
         static: every frame has the pose of frame 0; only the waves move.
         wave_start_s: wave time of frame 0 (frame ``k`` is at ``wave_start_s + stamp``).
         jpeg_quality: JPEG quality both images go through before their masks are made,
             as a camera's JPEGs would, or None for lossless frames.
+        path: the kind of path flown, one of :data:`~caustic_ros.synth.paths.PATH_KINDS`.
     """
 
     family: str
     seed: int
     scene: SceneConfig
     rig: StereoRig
-    trajectory: Trajectory
+    trajectory: CameraPath
     rate_hz: float
     frame_count: int
     static: bool
     wave_start_s: float
     jpeg_quality: int | None
+    path: str = "lane"
 
     def __len__(self) -> int:
         return self.frame_count
@@ -191,9 +196,12 @@ class StereoSequence:
 
 
 def _check_arguments(family: str, seconds: float, rate_hz: float, size: tuple[int, int], speed_mps: float,
-                     baseline_m: float, jpeg_quality: int | None) -> None:
-    if family not in SCENE_FAMILIES:
-        msg = f"unknown scene family {family!r}; known: {', '.join(SCENE_FAMILIES)}"
+                     baseline_m: float, jpeg_quality: int | None, path: str) -> None:
+    if family not in KNOWN_FAMILIES:
+        msg = f"unknown scene family {family!r}; known: {', '.join(KNOWN_FAMILIES)}"
+        raise ConfigError(msg)
+    if path not in PATH_KINDS:
+        msg = f"unknown path {path!r}; known: {', '.join(PATH_KINDS)}"
         raise ConfigError(msg)
     if not (np.isfinite(seconds) and seconds >= 0.0 and np.isfinite(rate_hz) and rate_hz > 0.0):
         msg = f"a sequence needs seconds >= 0 and a rate > 0, got {seconds} s at {rate_hz} Hz"
@@ -216,16 +224,24 @@ def _check_arguments(family: str, seconds: float, rate_hz: float, size: tuple[in
 def stereo_sequence(family: str, *, seconds: float, seed: int, rate_hz: float = 10.0,
                     size: tuple[int, int] = (640, 480), speed_mps: float = 0.2, static: bool = False,
                     baseline_m: float = DEFAULT_BASELINE_M, jpeg_quality: int | None = 90,
-                    seabed_texels: int = DEFAULT_SEABED_TEXELS) -> StereoSequence:
+                    seabed_texels: int = DEFAULT_SEABED_TEXELS, path: str = "lane",
+                    altitudes_m: Sequence[float] | None = None) -> StereoSequence:
     """A stereo sequence of ``family``, rendered lazily.
 
-    The rig glides in a straight line (with attitude wobble and heave, as a small ROV
-    does) through the centre of the seabed at the scene's safe altitude, so neither
-    camera meets a rock; ``static`` holds it at the first pose while the waves move, the
-    setting of the paper's Fig. 2.7 experiment (same pose, frames seconds apart).
+    By default the rig glides in a straight line (with attitude wobble and heave, as a
+    small ROV does) through the centre of the seabed at the scene's safe altitude, so
+    neither camera meets a rock; ``static`` holds it at the first pose while the waves
+    move, the setting of the paper's Fig. 2.7 experiment (same pose, frames seconds
+    apart). Another ``path``, or a lane at given ``altitudes_m``, is planned by
+    :func:`~caustic_ros.synth.paths.plan_dive`: a nadir camera, water and seabed sized
+    for the path, every altitude clear of rock, the path centred on the seabed tile
+    (``seabed_texels`` then does not apply). Over the evaluation-only families
+    (:data:`~caustic_ros.synth.seabed.EVALUATION_FAMILIES`, whose one strong object lies
+    at the tile's centre) the lane's camera looks straight down too, so the object stays
+    in view.
 
     Args:
-        family: one of :data:`~caustic_ros.synth.seabed.SCENE_FAMILIES`.
+        family: one of :data:`~caustic_ros.synth.seabed.KNOWN_FAMILIES`.
         seconds: duration; the sequence has ``floor(seconds * rate_hz) + 1`` frames, so a
             5 s sequence at 10 Hz ends with a frame at 5.0 s. Odometry figures need moving
             sequences of at least :data:`ODOMETRY_MIN_SECONDS`.
@@ -237,25 +253,37 @@ def stereo_sequence(family: str, *, seconds: float, seed: int, rate_hz: float = 
         baseline_m: distance between the optical centres; the right camera sits this far
             along the left camera's x axis (to its right).
         jpeg_quality: JPEG quality of both images, or None for lossless frames.
-        seabed_texels: cells per side of the seabed raster; fewer build faster (the seabed
-            is periodic, so a small one repeats within a frame).
+        seabed_texels: cells per side of the seabed raster of a lane at the scene's altitude;
+            fewer build faster (the seabed is periodic, so a small one repeats within a frame).
+        path: one of :data:`~caustic_ros.synth.paths.PATH_KINDS`.
+        altitudes_m: the altitudes the path holds in turn (a lane: one); None for the
+            scene's own (a lane) or the path's defaults.
 
     Returns:
         The sequence; nothing is rendered yet.
 
     Raises:
-        ConfigError: unknown family, non-positive rate, negative duration, a frame under
-            16x16 px, a speed outside 0..2 m/s, a non-positive baseline or a bad JPEG quality.
+        ConfigError: unknown family or path, non-positive rate, negative duration, a frame
+            under 16x16 px, a speed outside 0..2 m/s, a non-positive baseline, a bad JPEG
+            quality or altitudes the path cannot fly.
     """
-    _check_arguments(family, seconds, rate_hz, size, speed_mps, baseline_m, jpeg_quality)
-    family_index = SCENE_FAMILIES.index(family)
-    scene = sample_scene_config(family, np.random.default_rng([seed, family_index, _SCENE_SALT]),
-                                depth_range_m=DEPTH_RANGE_M, seabed_texels=seabed_texels)
+    _check_arguments(family, seconds, rate_hz, size, speed_mps, baseline_m, jpeg_quality, path)
+    family_index = KNOWN_FAMILIES.index(family)
     layout = np.random.default_rng([seed, family_index, _LAYOUT_SALT])
     width, height = size
     camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=DEFAULT_FOV_DEG, distortion=DEFAULT_DISTORTION)
     rig = StereoRig(left=camera, right=camera, baseline_m=baseline_m)
     frame_count = int(np.floor(seconds * rate_hz + 1e-9)) + 1
+    if path != "lane" or altitudes_m is not None:
+        dive = plan_dive(family, path, seed=seed, seconds=(frame_count - 1) / rate_hz,
+                         speed_mps=0.0 if static else speed_mps, altitudes_m=altitudes_m,
+                         horizontal_fov_deg=DEFAULT_FOV_DEG, aspect=height / width)
+        return StereoSequence(family=family, seed=seed, scene=dive.scene, rig=rig, trajectory=dive.path,
+                              rate_hz=rate_hz, frame_count=frame_count, static=static,
+                              wave_start_s=float(layout.uniform(0.0, 600.0)), jpeg_quality=jpeg_quality, path=path)
+    scene = evaluation_scene_config(family, np.random.default_rng([seed, family_index, _SCENE_SALT]),
+                                    depth_range_m=DEPTH_RANGE_M, seabed_texels=seabed_texels,
+                                    camera_tilt_deg=0.0 if family in EVALUATION_FAMILIES else None)
     speed = 0.0 if static else speed_mps
     heading = float(layout.uniform(0.0, 2.0 * np.pi))
     # Centre the path on the seabed so the whole dive stays over the rendered tile's middle.
@@ -277,7 +305,8 @@ def stereo_sequence(family: str, *, seconds: float, seed: int, rate_hz: float = 
 def render_stereo_sequence(family: str, *, seconds: float, seed: int, rate_hz: float = 10.0,
                            size: tuple[int, int] = (640, 480), speed_mps: float = 0.2, static: bool = False,
                            baseline_m: float = DEFAULT_BASELINE_M, jpeg_quality: int | None = 90,
-                           seabed_texels: int = DEFAULT_SEABED_TEXELS) -> Iterator[StereoSample]:
+                           seabed_texels: int = DEFAULT_SEABED_TEXELS, path: str = "lane",
+                           altitudes_m: Sequence[float] | None = None) -> Iterator[StereoSample]:
     """Yield the samples of :func:`stereo_sequence` one by one, rendering each when it is asked for.
 
     Takes the arguments of :func:`stereo_sequence` and raises what it raises, at the call
@@ -285,5 +314,5 @@ def render_stereo_sequence(family: str, *, seconds: float, seed: int, rate_hz: f
     """
     sequence = stereo_sequence(family, seconds=seconds, seed=seed, rate_hz=rate_hz, size=size, speed_mps=speed_mps,
                                static=static, baseline_m=baseline_m, jpeg_quality=jpeg_quality,
-                               seabed_texels=seabed_texels)
+                               seabed_texels=seabed_texels, path=path, altitudes_m=altitudes_m)
     return iter(sequence)

@@ -1,5 +1,8 @@
 """Cameras of the synthetic world: pinhole + OpenCV distortion, a stereo rig, a trajectory.
 
+The straight lane is :class:`Trajectory`; lawnmower legs, orbits and hovers with the same
+``pose_at`` / ``velocity_at`` interface are in :mod:`caustic_ros.synth.paths`.
+
 World frame: x, y horizontal, z up, mean seabed at ``z = 0``, mean water surface at
 ``z = water depth``. Camera frame: the optical frame of ROS (x right, y down, z forward).
 A pose is ``world_T_camera``, a ``(4, 4) float64`` rigid transform taking camera
@@ -8,6 +11,7 @@ coordinates to world coordinates.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -183,9 +187,16 @@ class Trajectory:
 
     def velocity_at(self, time_s: float, *, step_s: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
         """Linear ``(3,)`` and angular ``(3,)`` velocity in the camera frame (central differences)."""
-        before, after = self.pose_at(time_s - step_s), self.pose_at(time_s + step_s)
-        linear_world = (after[:3, 3] - before[:3, 3]) / (2 * step_s)
-        rotation = before[:3, :3].T @ after[:3, :3]
-        angle_axis, _ = cv2.Rodrigues(rotation)
-        current = self.pose_at(time_s)
-        return current[:3, :3].T @ linear_world, angle_axis.ravel() / (2 * step_s)
+        return camera_velocity(self.pose_at, time_s, step_s=step_s)
+
+
+def camera_velocity(pose_at: Callable[[float], np.ndarray], time_s: float, *,
+                    step_s: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Linear ``(3,)`` and angular ``(3,)`` velocity in the camera frame of a path's ``pose_at``,
+    by central differences over ``step_s``."""
+    before, after = pose_at(time_s - step_s), pose_at(time_s + step_s)
+    linear_world = (after[:3, 3] - before[:3, 3]) / (2 * step_s)
+    rotation = before[:3, :3].T @ after[:3, :3]
+    angle_axis, _ = cv2.Rodrigues(rotation)
+    current = pose_at(time_s)
+    return current[:3, :3].T @ linear_world, angle_axis.ravel() / (2 * step_s)

@@ -1,5 +1,9 @@
 """Synthetic dive bags: a stereo rig gliding over a caustic seabed, recorded as rosbag2/MCAP.
 
+The rig flies a straight lane at the scene's altitude by default, or one of the survey
+paths of :mod:`caustic_ros.synth.paths` (lawnmower legs with turns, an orbit, a hover
+with sway) at altitudes of its own; ``/ground_truth/odometry`` follows it either way.
+
 Topics (Jazzy types, headers stamped with the frame time, as a camera driver would):
 
 - ``/stereo/left/image_raw``, ``/stereo/right/image_raw``: ``sensor_msgs/Image`` bgr8, or
@@ -16,6 +20,7 @@ move on while the seabed stays, which is what the keyframe correction relies on.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,9 +32,10 @@ from caustic_ros.errors import ConfigError, ImageEncodingError
 from caustic_ros.io.bag_writer import BagWriter, check_output_path
 from caustic_ros.io.camera_model import camera_info_fields
 from caustic_ros.synth.camera import PinholeCamera, StereoRig, Trajectory
+from caustic_ros.synth.paths import PATH_KINDS, CameraPath, plan_dive
 from caustic_ros.synth.render import render_frame, safe_altitude
-from caustic_ros.synth.scene import SceneConfig, sample_scene_config
-from caustic_ros.synth.seabed import SCENE_FAMILIES
+from caustic_ros.synth.scene import SceneConfig, evaluation_scene_config
+from caustic_ros.synth.seabed import EVALUATION_FAMILIES, KNOWN_FAMILIES
 
 #: Header stamp of the first frame: a fixed epoch keeps bags byte-reproducible.
 FIRST_STAMP_NS = 1_700_000_000_000_000_000
@@ -47,6 +53,8 @@ class DiveBagSummary:
         topics: topic names with their message counts.
         bytes_on_disk: total size of the bag directory.
         scene: the scene config the dive was rendered from.
+        flight: the kind of path flown, one of :data:`~caustic_ros.synth.paths.PATH_KINDS`.
+        altitudes_m: the altitudes it held (after clearing rock).
     """
 
     path: Path
@@ -54,6 +62,8 @@ class DiveBagSummary:
     topics: dict[str, int]
     bytes_on_disk: int
     scene: SceneConfig
+    flight: str = "lane"
+    altitudes_m: tuple[float, ...] = ()
 
 
 def _stamp(typestore: Any, stamp_ns: int) -> Any:
@@ -115,15 +125,19 @@ def _odometry_message(typestore: Any, header: Any, pose: np.ndarray, linear: np.
 
 
 def dive_scene(family: str, seed: int, *, depth_range_m: tuple[float, float] = (1.0, 2.2)) -> SceneConfig:
-    """The scene of a dive: a family's random scene with a seabed big enough (1024 cells a side) to fly over."""
-    return sample_scene_config(family, np.random.default_rng([seed, 0xD17E]),
-                               depth_range_m=depth_range_m, seabed_texels=1024)
+    """The scene of a lane dive: a family's random scene with a seabed big enough (1024 cells a
+    side) to fly over; over an evaluation-only family the camera looks straight down, so the
+    one strong object at the tile's centre stays in view."""
+    return evaluation_scene_config(family, np.random.default_rng([seed, 0xD17E]), depth_range_m=depth_range_m,
+                                   seabed_texels=1024,
+                                   camera_tilt_deg=0.0 if family in EVALUATION_FAMILIES else None)
 
 
 def write_dive_bag(path: Path | str, *, seed: int = 0, frames: int = 60, rate_hz: float = 10.0,
                    size: tuple[int, int] = (640, 480), compressed: bool = True, stereo: bool = True,
                    family: str = "mixed_bright", speed_mps: float = 0.2, jpeg_quality: int = 90,
-                   ground_truth_masks: bool = False, overwrite: bool = False) -> DiveBagSummary:
+                   ground_truth_masks: bool = False, overwrite: bool = False, flight: str = "lane",
+                   altitudes_m: Sequence[float] | None = None) -> DiveBagSummary:
     """Render a dive and write it as a rosbag2 directory with MCAP storage (zstd chunks).
 
     Args:
@@ -134,21 +148,29 @@ def write_dive_bag(path: Path | str, *, seed: int = 0, frames: int = 60, rate_hz
         size: ``(width, height)`` of each image.
         compressed: write ``image_raw/compressed`` JPEGs instead of raw bgr8 images.
         stereo: add the right camera (baseline 0.12 m); otherwise only ``/stereo/left``.
-        family: scene family, one of :data:`~caustic_ros.synth.seabed.SCENE_FAMILIES`.
-        speed_mps: forward speed of the rig.
+        family: scene family, one of :data:`~caustic_ros.synth.seabed.KNOWN_FAMILIES`.
+        speed_mps: forward (mean) speed of the rig.
         jpeg_quality: JPEG quality of compressed images.
         ground_truth_masks: also write the ground-truth caustic masks (mono8).
         overwrite: replace an existing bag at ``path`` (only a rosbag2 directory).
+        flight: the path flown, one of :data:`~caustic_ros.synth.paths.PATH_KINDS`; a path
+            other than the lane, or a lane at given altitudes, is planned by
+            :func:`~caustic_ros.synth.paths.plan_dive` (its own scene, seabed sized for it).
+        altitudes_m: the altitudes held in turn (a lane: one); None for the scene's own
+            altitude (a lane) or the path's defaults.
 
     Returns:
         A summary with topics, counts and size.
 
     Raises:
-        ConfigError: bad frame count, rate, size or family.
+        ConfigError: bad frame count, rate, size, family, path or altitudes.
         BagError: the output exists (without ``overwrite``) or cannot be written.
     """
-    if family not in SCENE_FAMILIES:
-        msg = f"unknown scene family {family!r}; known: {', '.join(SCENE_FAMILIES)}"
+    if family not in KNOWN_FAMILIES:
+        msg = f"unknown scene family {family!r}; known: {', '.join(KNOWN_FAMILIES)}"
+        raise ConfigError(msg)
+    if flight not in PATH_KINDS:
+        msg = f"unknown path {flight!r}; known: {', '.join(PATH_KINDS)}"
         raise ConfigError(msg)
     width, height = size
     if frames < 1 or not rate_hz > 0 or width < 16 or height < 16:
@@ -156,18 +178,25 @@ def write_dive_bag(path: Path | str, *, seed: int = 0, frames: int = 60, rate_hz
         raise ConfigError(msg)
     # Fail before the seconds of seabed building, not after.
     check_output_path(Path(path), overwrite=overwrite)
-    config = dive_scene(family, seed)
     camera = PinholeCamera.from_fov(width, height, horizontal_fov_deg=70.0,
                                   distortion=(-0.05, 0.01, 0.0, 0.0, 0.0))
     rig = StereoRig(left=camera, right=camera, baseline_m=0.12)
-    rng = np.random.default_rng([seed, 0x7A1])
-    travel = speed_mps * frames / rate_hz
-    heading = float(rng.uniform(0, 2 * np.pi))
-    centre = config.seabed.size_m / 2.0
-    start = (centre - 0.5 * travel * np.cos(heading), centre - 0.5 * travel * np.sin(heading))
-    trajectory = Trajectory(start_xy=start, altitude_m=safe_altitude(config) - 0.03, heading_rad=heading,
-                            speed_mps=speed_mps, wobble_rad=0.03, heave_m=0.02,
-                            camera_tilt_rad=float(np.deg2rad(config.camera_tilt_deg)), seed=seed)
+    trajectory: CameraPath
+    if flight != "lane" or altitudes_m is not None:
+        dive = plan_dive(family, flight, seed=seed, seconds=(frames - 1) / rate_hz, speed_mps=speed_mps,
+                         altitudes_m=altitudes_m, horizontal_fov_deg=70.0, aspect=height / width)
+        config, trajectory, altitudes = dive.scene, dive.path, dive.altitudes_m
+    else:
+        config = dive_scene(family, seed)
+        rng = np.random.default_rng([seed, 0x7A1])
+        travel = speed_mps * frames / rate_hz
+        heading = float(rng.uniform(0, 2 * np.pi))
+        centre = config.seabed.size_m / 2.0
+        start = (centre - 0.5 * travel * np.cos(heading), centre - 0.5 * travel * np.sin(heading))
+        altitudes = (safe_altitude(config) - 0.03,)
+        trajectory = Trajectory(start_xy=start, altitude_m=altitudes[0], heading_rad=heading,
+                                speed_mps=speed_mps, wobble_rad=0.03, heave_m=0.02,
+                                camera_tilt_rad=float(np.deg2rad(config.camera_tilt_deg)), seed=seed)
     sides = ("left", "right") if stereo else ("left",)
     counts: dict[str, int] = {}
     with BagWriter(path, overwrite=overwrite) as writer:
@@ -212,4 +241,5 @@ def write_dive_bag(path: Path | str, *, seed: int = 0, frames: int = 60, rate_hz
                                                           left_pose, linear, angular))
     bag = Path(path)
     size_on_disk = sum(item.stat().st_size for item in bag.rglob("*") if item.is_file())
-    return DiveBagSummary(path=bag, frames=frames, topics=counts, bytes_on_disk=size_on_disk, scene=config)
+    return DiveBagSummary(path=bag, frames=frames, topics=counts, bytes_on_disk=size_on_disk, scene=config,
+                          flight=flight, altitudes_m=tuple(float(a) for a in altitudes))

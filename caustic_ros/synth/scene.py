@@ -1,7 +1,9 @@
 """Scene configurations: one frozen record holds everything a render needs but the camera.
 
 :func:`sample_scene_config` draws a plausible shallow-water scene of a family: depth
-0.5-3 m, sun, sea state, water optics and a camera altitude. Caustics in nature are
+0.5-3 m, sun, sea state, water optics and a camera altitude; it draws from the training
+world's families only. :func:`evaluation_scene_config` draws the same way from those and
+the evaluation-only stress families too, and can size the seabed for a given flight. Caustics in nature are
 strongest where the depth is near the focal distance of the dominant surface waves, so
 the sampler ties the wave band to the depth: shallow scenes get short, focused waves
 (fine, sharp networks), deep ones long waves (broad cells, blurred by the sun's disc).
@@ -17,7 +19,7 @@ import numpy as np
 
 from caustic_ros.errors import ConfigError
 from caustic_ros.synth.caustics import SunDirection
-from caustic_ros.synth.seabed import SCENE_FAMILIES, SeabedSpec
+from caustic_ros.synth.seabed import KNOWN_FAMILIES, SCENE_FAMILIES, SeabedSpec
 from caustic_ros.synth.waves import WaveConfig, cox_munk_mean_square_slope
 
 
@@ -94,9 +96,9 @@ class SceneConfig:
             raise ConfigError(msg)
 
 
-def _check_family(family: str) -> None:
-    if family not in SCENE_FAMILIES:
-        msg = f"unknown scene family {family!r}; known: {', '.join(SCENE_FAMILIES)}"
+def _check_family(family: str, known: tuple[str, ...] = SCENE_FAMILIES) -> None:
+    if family not in known:
+        msg = f"unknown scene family {family!r}; known: {', '.join(known)}"
         raise ConfigError(msg)
 
 
@@ -115,9 +117,49 @@ def sample_scene_config(family: str, rng: np.random.Generator, *, depth_range_m:
         The scene config.
 
     Raises:
-        ConfigError: unknown family or a depth range outside 0.3..30 m.
+        ConfigError: unknown family (the evaluation-only ones included) or a depth range
+            outside 0.3..30 m.
     """
     _check_family(family)
+    return _draw_scene(family, rng, depth_range_m, seabed_texels)
+
+
+def evaluation_scene_config(family: str, rng: np.random.Generator, *,
+                            depth_range_m: tuple[float, float] = (0.5, 3.0), seabed_texels: int = 512,
+                            seabed_texel_m: float | None = None, camera_tilt_deg: float | None = None) -> SceneConfig:
+    """Draw a scene as :func:`sample_scene_config` does, from any family evaluation renders.
+
+    The same generator state gives the same scene as :func:`sample_scene_config` for a
+    training family; the stress families of
+    :data:`~caustic_ros.synth.seabed.EVALUATION_FAMILIES` are drawn only here.
+
+    Args:
+        family: one of :data:`~caustic_ros.synth.seabed.KNOWN_FAMILIES`.
+        rng: random source.
+        depth_range_m: range of the water depth over the mean seabed.
+        seabed_texels: cells per side of the seabed raster.
+        seabed_texel_m: side of a seabed cell; None to follow the drawn camera altitude.
+            A flight over a range of altitudes needs cells as fine as its lowest one.
+        camera_tilt_deg: forward tilt of the camera from nadir; None to draw it (0-20 degrees).
+
+    Raises:
+        ConfigError: unknown family, a depth range outside 0.3..30 m or a non-positive cell.
+    """
+    _check_family(family, KNOWN_FAMILIES)
+    config = _draw_scene(family, rng, depth_range_m, seabed_texels)
+    replace: dict[str, object] = {}
+    if seabed_texel_m is not None:
+        if not seabed_texel_m > 0.0:
+            msg = f"seabed cells must be > 0 m, got {seabed_texel_m}"
+            raise ConfigError(msg)
+        replace["seabed"] = dataclasses.replace(config.seabed, texel_m=float(seabed_texel_m))
+    if camera_tilt_deg is not None:
+        replace["camera_tilt_deg"] = float(camera_tilt_deg)
+    return dataclasses.replace(config, **replace) if replace else config
+
+
+def _draw_scene(family: str, rng: np.random.Generator, depth_range_m: tuple[float, float],
+                seabed_texels: int) -> SceneConfig:
     low, high = depth_range_m
     if not 0.3 <= low <= high <= 30.0:
         msg = f"depth range {depth_range_m} must lie within 0.3..30 m and be increasing"

@@ -8,6 +8,10 @@ indices), so a camera can fly over the tile forever without a seam.
 Bright things that are *not* caustics (white stones, shells, ground-control targets) are
 labelled in ``Seabed.bright_object``, so an evaluation can count false positives on them
 (the paper's classifier must leave marbles and GCP markers alone, Sec. 3.1).
+
+:data:`EVALUATION_FAMILIES` are stress conditions that only evaluation renders: the
+training world (:data:`SCENE_FAMILIES`, what ``sample_scene_config`` draws from) never
+contains them.
 """
 
 from __future__ import annotations
@@ -24,11 +28,18 @@ from caustic_ros.errors import ConfigError
 #: The scene families, one per kind of seabed; stable names used by datasets and trainers.
 SCENE_FAMILIES: tuple[str, ...] = ("sand_ripples", "pebbles", "cobbles", "flat_rock", "seagrass", "boulders",
                                    "mixed_bright")
+#: Seabeds only evaluation renders, never training: ``weak_seabed`` is fine sand, silt or
+#: smooth rock of low contrast with one strong object (a survey target, a checkerboard, a
+#: white stone) where a lane over the tile's centre sees it.
+EVALUATION_FAMILIES: tuple[str, ...] = ("weak_seabed",)
+#: Every family a seabed can be painted of.
+KNOWN_FAMILIES: tuple[str, ...] = SCENE_FAMILIES + EVALUATION_FAMILIES
 
 # Linear BGR reflectances.
 _SAND = np.array([0.34, 0.46, 0.52], np.float32)
 _DARK_SAND = np.array([0.17, 0.22, 0.24], np.float32)
 _ROCK = np.array([0.17, 0.20, 0.23], np.float32)
+_SILT = np.array([0.15, 0.20, 0.21], np.float32)
 _ALGAE = np.array([0.05, 0.16, 0.10], np.float32)
 _WHITE_STONE = np.array([0.80, 0.83, 0.85], np.float32)
 _SHELL = np.array([0.74, 0.82, 0.88], np.float32)
@@ -41,7 +52,7 @@ class SeabedSpec:
     """What the seabed generator needs: family, seed and raster geometry.
 
     Attributes:
-        family: one of :data:`SCENE_FAMILIES`.
+        family: one of :data:`SCENE_FAMILIES` or :data:`EVALUATION_FAMILIES`.
         seed: seed of every random choice of the generator.
         texel_m: side of one raster cell.
         texels: ``N``, cells per side; the seabed repeats every ``N * texel_m``.
@@ -56,8 +67,8 @@ class SeabedSpec:
     natural_texture: bool = False
 
     def __post_init__(self) -> None:
-        if self.family not in SCENE_FAMILIES:
-            msg = f"unknown scene family {self.family!r}; known: {', '.join(SCENE_FAMILIES)}"
+        if self.family not in KNOWN_FAMILIES:
+            msg = f"unknown scene family {self.family!r}; known: {', '.join(KNOWN_FAMILIES)}"
             raise ConfigError(msg)
         if not (self.texel_m > 0 and self.texels >= 32):
             msg = f"invalid seabed raster: {self.texels} cells of {self.texel_m} m"
@@ -223,6 +234,25 @@ class _Canvas:
         self.height[index] = np.where(inside, float(np.median(ground[inside])) + 0.006, ground)
         patch = self.albedo[index]
         plate = np.where(white[..., None], np.float32(0.86), np.float32(0.035)) * np.ones(3, np.float32)
+        patch[inside] = plate[inside]
+        self.albedo[index] = patch
+        labels = self.bright[index]
+        labels[inside] = 1
+        self.bright[index] = labels
+
+    def stamp_board(self, rng: np.random.Generator, *, x_m: float, y_m: float, width_m: float, height_m: float,
+                    square_m: float) -> None:
+        """Add a checkerboard: a flat rectangular board of black and white squares."""
+        index, dx, dy = self.window(x_m, y_m, 0.5 * float(np.hypot(width_m, height_m)))
+        angle = rng.uniform(0, np.pi)
+        u = dx * np.cos(angle) + dy * np.sin(angle)
+        v = -dx * np.sin(angle) + dy * np.cos(angle)
+        inside = (np.abs(u) < width_m / 2) & (np.abs(v) < height_m / 2)
+        white = (np.floor(u / square_m) + np.floor(v / square_m)) % 2 == 0
+        ground = self.height[index]
+        self.height[index] = np.where(inside, float(np.median(ground[inside])) + 0.012, ground)
+        patch = self.albedo[index]
+        plate = np.where(white[..., None], np.float32(0.85), np.float32(0.03)) * np.ones(3, np.float32)
         patch[inside] = plate[inside]
         self.albedo[index] = patch
         labels = self.bright[index]
@@ -425,6 +455,42 @@ def _family_mixed_bright(canvas: _Canvas, rng: np.random.Generator) -> None:
                        shells=int(rng.integers(3, 8) * max(area, 0.5)), targets=int(rng.integers(1, 3)))
 
 
+def _family_weak_seabed(canvas: _Canvas, rng: np.random.Generator) -> None:
+    """Fine sand, silt or smooth rock whose texture is a few per cent of contrast, with one
+    strong object near the tile's centre: the seabed where a detector's threshold relative
+    to the strongest corner of the image gives the whole budget to that object."""
+    n = canvas.n
+    base = int(rng.integers(3))
+    broad = periodic_noise(n, rng, wavelength_px=0.5 / canvas.texel, exponent=3.5)
+    grain = periodic_noise(n, rng, wavelength_px=float(rng.uniform(0.01, 0.03)) / canvas.texel, exponent=2.0,
+                           smallest_px=1.5)
+    relief = periodic_noise(n, rng, wavelength_px=0.4 / canvas.texel, exponent=5.0)
+    if base == 0:  # fine sand, faint ripples of a few millimetres
+        colour, variation, height = _SAND * rng.uniform(0.8, 1.05), float(rng.uniform(0.02, 0.03)), 0.003
+    elif base == 1:  # silt: darker, smoother, gentle mounds of burrowing animals
+        colour, variation, height = _SILT * rng.uniform(0.8, 1.2), float(rng.uniform(0.012, 0.025)), 0.006
+    else:  # smooth rock, a broad mottle and no cracks
+        colour, variation, height = _ROCK * rng.uniform(1.0, 1.4), float(rng.uniform(0.02, 0.035)), 0.01
+    tint = np.asarray(colour, np.float32) * rng.uniform(0.95, 1.05, 3).astype(np.float32)
+    brightness = 1.0 + variation * (0.8 * broad + 0.6 * grain)
+    canvas.albedo[:] = np.clip(tint[None, None, :] * brightness[..., None], 0.02, 0.95)
+    canvas.height[:] = height * relief
+    size = n * canvas.texel
+    x, y = (0.5 * size + float(rng.uniform(-0.05, 0.05)) for _ in range(2))
+    # A round stone has edges but few corners: the target and the board, which take a
+    # detector's budget, come more often.
+    strong = int(rng.choice(3, p=[0.4, 0.4, 0.2]))
+    if strong == 0:
+        canvas.stamp_target(rng, x_m=x, y_m=y, side_m=float(rng.uniform(0.15, 0.3)))
+    elif strong == 1:
+        width = float(rng.uniform(0.3, 0.45))
+        canvas.stamp_board(rng, x_m=x, y_m=y, width_m=width, height_m=width * float(rng.uniform(0.6, 0.8)),
+                           square_m=width / float(rng.integers(5, 9)))
+    else:
+        canvas.stamp_stone(rng, x_m=x, y_m=y, radius_m=float(rng.uniform(0.05, 0.1)),
+                           elongation=float(rng.uniform(1.0, 1.3)), height_ratio=0.5, colour=_WHITE_STONE,
+                           bright=True, roughness=0.02)
+
 
 # Encrusting life on hard ground, linear BGR: coralline red algae, sponges, diatom film, turf.
 _ENCRUSTER_COLOURS = np.array([[0.38, 0.30, 0.55], [0.10, 0.33, 0.62], [0.12, 0.24, 0.32], [0.05, 0.13, 0.10],
@@ -551,6 +617,7 @@ _FAMILY_PAINTERS: dict[str, Callable[[_Canvas, np.random.Generator], None]] = {
     "seagrass": _family_seagrass,
     "boulders": _family_boulders,
     "mixed_bright": _family_mixed_bright,
+    "weak_seabed": _family_weak_seabed,
 }
 
 
@@ -561,19 +628,23 @@ def _normals_from_height(height: np.ndarray, texel_m: float) -> np.ndarray:
     return np.stack([-gx / norm, -gy / norm, 1 / norm], axis=-1).astype(np.float32)
 
 
+# Contrast of the fine multiplicative grain per family (0.15 where not named).
+_GRAIN_STRENGTH = {"sand_ripples": 0.10, "pebbles": 0.12, "seagrass": 0.10, "weak_seabed": 0.03}
+
+
 def build_seabed(spec: SeabedSpec) -> Seabed:
     """Paint the seabed of ``spec.family`` from ``spec.seed``; the same spec gives the same arrays."""
-    rng = np.random.default_rng([spec.seed, SCENE_FAMILIES.index(spec.family), 0x5EABED])
+    rng = np.random.default_rng([spec.seed, KNOWN_FAMILIES.index(spec.family), 0x5EABED])
     canvas = _Canvas(spec)
     _FAMILY_PAINTERS[spec.family](canvas, rng)
     if spec.natural_texture:
         # A stream of its own: the family's layout (and every draw after it) is the same with
         # and without the overlay, so the two can be compared frame for frame.
-        _add_natural_texture(canvas, np.random.default_rng([spec.seed, SCENE_FAMILIES.index(spec.family), 0x7E27]),
+        _add_natural_texture(canvas, np.random.default_rng([spec.seed, KNOWN_FAMILIES.index(spec.family), 0x7E27]),
                              spec.family)
     detail_size = 256
     grain = periodic_noise(detail_size, rng, wavelength_px=6.0, exponent=1.5)
-    grain_strength = {"sand_ripples": 0.10, "pebbles": 0.12, "seagrass": 0.10}.get(spec.family, 0.15)
+    grain_strength = _GRAIN_STRENGTH.get(spec.family, 0.15)
     detail = np.clip(1.0 + grain_strength * grain, 0.5, 1.5).astype(np.float32)
     normal = _normals_from_height(canvas.height, spec.texel_m)
     return Seabed(height_m=canvas.height, albedo=canvas.albedo, normal=normal, bright_object=canvas.bright,

@@ -64,3 +64,36 @@ def test_an_existing_bag_is_not_overwritten(tmp_path: Path) -> None:
     with pytest.raises(BagError, match="exists"):
         write_dive_bag(target, frames=1, size=(32, 24))
     assert (target / "keep.txt").read_text() == "x"
+
+
+def _odometry_track(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stamps (s from the first), positions (N, 3) and optical axes (N, 3) of the ground-truth odometry."""
+    odometry = [(stamp, m) for t, stamp, m in _messages(path) if t == "/ground_truth/odometry"]
+    stamps = np.array([(stamp - FIRST_STAMP_NS) * 1e-9 for stamp, _ in odometry])
+    positions = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z]
+                          for _, m in odometry])
+    axes = []
+    for _, m in odometry:
+        q = m.pose.pose.orientation
+        # Third column of the rotation of (x, y, z, w): the optical axis in the world.
+        axes.append([2 * (q.x * q.z + q.w * q.y), 2 * (q.y * q.z - q.w * q.x), 1 - 2 * (q.x**2 + q.y**2)])
+    return stamps, positions, np.array(axes)
+
+
+@pytest.mark.slow
+def test_a_lawnmower_dive_records_ground_truth_that_follows_the_path(tmp_path: Path) -> None:
+    from caustic_ros.synth.paths import plan_dive
+
+    summary = write_dive_bag(tmp_path / "survey", seed=4, frames=41, rate_hz=10.0, size=(64, 48),
+                             family="seagrass", flight="lawnmower", altitudes_m=(0.6, 1.2), speed_mps=0.3)
+    assert summary.flight == "lawnmower" and summary.altitudes_m == pytest.approx((0.6, 1.2))
+    stamps, positions, axes = _odometry_track(tmp_path / "survey")
+    np.testing.assert_allclose(stamps, np.arange(41) / 10.0, atol=1e-9)
+    dive = plan_dive("seagrass", "lawnmower", seed=4, seconds=4.0, speed_mps=0.3, altitudes_m=(0.6, 1.2),
+                     aspect=48 / 64)
+    expected = np.array([dive.path.pose_at(t)[:3, 3] for t in stamps])
+    np.testing.assert_allclose(positions, expected, atol=1e-9)
+    assert positions[:, 2].min() == pytest.approx(0.6, abs=0.01) and positions[:, 2].max() > 0.65  # climbing after 3 s
+    tilt_deg = np.degrees(np.arccos(np.clip(-axes[:, 2], -1.0, 1.0)))
+    assert tilt_deg.max() > 4.0  # roll and pitch, not a level glide
+    assert np.all(positions[:, :2] > 0) and np.all(positions[:, :2] < summary.scene.seabed.size_m)
