@@ -12,8 +12,13 @@ match). The odometry
    ``cv2.solvePnPRansac``) scored by MSAC on the stereo reprojection error, then a
    Huber-weighted Gauss-Newton refinement on the left and right reprojection errors
    (:mod:`caustic_ros.core.stereo_pose`);
-4. checks the motion against the elapsed time and the speed bounds;
-5. makes the frame a keyframe when too few of the last keyframe's landmarks are still
+4. checks how well the inliers constrain the pose (:mod:`caustic_ros.core.pose_degeneracy`):
+   a degenerate fit (inliers in few image cells, bunched, or a near-singular fit) is
+   reported, its covariance inflated by the spread's shortfall, and taken only where it
+   agrees with the constant-velocity prediction within its own and the motion model's
+   spread; the motion model learns nothing from it;
+5. checks the motion against the elapsed time and the speed bounds;
+6. makes the frame a keyframe when too few of the last keyframe's landmarks are still
    inliers, when the image has moved by more than the parallax bound, or when the last
    keyframe is too old.
 
@@ -42,14 +47,22 @@ import numpy as np
 
 from caustic_ros.core.camera_model import StereoCalibration
 from caustic_ros.core.local_map import Keyframe, LocalMap
+from caustic_ros.core.pose_degeneracy import GRID_COLUMNS, GRID_ROWS, PoseConstraint, pose_constraint
 from caustic_ros.core.rigid_motion import (
     advance_pose,
     invert_transform,
     relative_motion,
+    rotation_from_rotvec,
     rotvec_from_rotation,
 )
 from caustic_ros.core.stereo_measurements import StereoMeasurements, measure_stereo_frame
-from caustic_ros.core.stereo_pose import HypothesisMethod, RectifiedRig, hypothesise_pose, refine_stereo_pose
+from caustic_ros.core.stereo_pose import (
+    HypothesisMethod,
+    RectifiedRig,
+    StereoPoseFit,
+    hypothesise_pose,
+    refine_stereo_pose,
+)
 from caustic_ros.errors import ConfigError, GeometryError
 
 __all__ = ["HypothesisMethod", "OdometryEstimate", "StereoOdometry", "StereoOdometryConfig", "TrackingState"]
@@ -94,6 +107,19 @@ class StereoOdometryConfig:
         keyframe_max_interval_s: a new keyframe at least this often; 0 makes every frame a
             keyframe (with ``window_keyframes = 1``: frame-to-frame odometry).
         window_keyframes: keyframes whose landmarks form the local map.
+        degenerate_min_information: a fit is degenerate when, in some direction of the
+            pose, it carries less than this share of the information its inliers would
+            give spread over the image (:mod:`caustic_ros.core.pose_degeneracy`).
+        degenerate_min_cells: a fit is degenerate when its inliers lie in fewer cells of
+            the 8x6 image grid; its covariance is inflated by ``min_cells / cells``.
+        degenerate_min_hull_share: a fit is degenerate when its inliers' convex hull
+            covers less of the image; its covariance is inflated by ``min_share / share``.
+        motion_noise_frames: well-constrained frames whose innovations (fit minus
+            constant-velocity prediction) the motion model's spread averages.
+        motion_gate_chi2: a degenerate fit whose innovation's squared Mahalanobis distance
+            (against its own covariance plus the motion model's spread) exceeds this is
+            not taken; the default is the 99.9 % quantile of chi-square with 6 degrees of
+            freedom.
         seed: seed of the RANSAC sampling (the odometry is deterministic).
     """
 
@@ -116,6 +142,11 @@ class StereoOdometryConfig:
     keyframe_parallax_px: float = 40.0
     keyframe_max_interval_s: float = 1.0
     window_keyframes: int = 5
+    degenerate_min_information: float = 0.1
+    degenerate_min_cells: int = 12
+    degenerate_min_hull_share: float = 0.1
+    motion_noise_frames: int = 20
+    motion_gate_chi2: float = 22.46
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -129,7 +160,9 @@ class StereoOdometryConfig:
         counts = {"min_inliers": (self.min_inliers, 4), "min_landmarks": (self.min_landmarks, 4),
                   "ransac_iterations": (self.ransac_iterations, 1),
                   "refinement_iterations": (self.refinement_iterations, 1),
-                  "window_keyframes": (self.window_keyframes, 1)}
+                  "window_keyframes": (self.window_keyframes, 1),
+                  "degenerate_min_cells": (self.degenerate_min_cells, 1),
+                  "motion_noise_frames": (self.motion_noise_frames, 1)}
         for name, (value, lowest) in counts.items():
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lowest:
                 msg = f"{name} must be an integer >= {lowest}, got {value!r}"
@@ -138,7 +171,7 @@ class StereoOdometryConfig:
                     "max_epipolar_error_px": self.max_epipolar_error_px, "min_depth_m": self.min_depth_m,
                     "max_depth_m": self.max_depth_m, "max_speed_mps": self.max_speed_mps,
                     "max_angular_speed_rad_s": self.max_angular_speed_rad_s,
-                    "keyframe_parallax_px": self.keyframe_parallax_px}
+                    "keyframe_parallax_px": self.keyframe_parallax_px, "motion_gate_chi2": self.motion_gate_chi2}
         for name, value in positive.items():
             if not _is_real(value) or not 0 < value < math.inf:
                 msg = f"{name} must be a finite number > 0, got {value!r}"
@@ -153,6 +186,15 @@ class StereoOdometryConfig:
         if not self.min_depth_m < self.max_depth_m:
             msg = f"min_depth_m ({self.min_depth_m}) must be below max_depth_m ({self.max_depth_m})"
             raise ConfigError(msg)
+        if self.degenerate_min_cells > GRID_COLUMNS * GRID_ROWS:
+            msg = (f"degenerate_min_cells must be at most the grid's {GRID_COLUMNS * GRID_ROWS} cells, "
+                   f"got {self.degenerate_min_cells}")
+            raise ConfigError(msg)
+        for name, value in (("degenerate_min_information", self.degenerate_min_information),
+                            ("degenerate_min_hull_share", self.degenerate_min_hull_share)):
+            if not _is_real(value) or not 0 < value <= 1:
+                msg = f"{name} must lie in (0, 1], got {value!r}"
+                raise ConfigError(msg)
         if not _is_real(self.keyframe_min_tracked_ratio) or not 0 <= self.keyframe_min_tracked_ratio <= 1:
             msg = f"keyframe_min_tracked_ratio must lie in 0..1, got {self.keyframe_min_tracked_ratio!r}"
             raise ConfigError(msg)
@@ -186,7 +228,9 @@ class OdometryEstimate:
             against the local map, ``sigma^2 (J^T J)^-1`` with ``sigma`` the larger of
             ``pixel_sigma_px`` and the inliers' residual RMS; it grows about as
             ``1 / inliers`` and sharply when the inliers are few or bunched. It is the
-            uncertainty of this frame's measurement, not accumulated drift. Lost and
+            uncertainty of this frame's measurement, not accumulated drift. A degenerate
+            frame's is inflated by the spread's shortfall (the larger of
+            ``degenerate_min_cells / cells`` and ``degenerate_min_hull_share / share``). Lost and
             re-initialising frames: the last tracked covariance plus
             ``(max_speed_mps * t)^2`` on position and ``(max_angular_speed_rad_s * t)^2`` on
             rotation, ``t`` the time since the last tracked frame. The first map frame:
@@ -197,8 +241,16 @@ class OdometryEstimate:
         reinitialised: the frame started a new map after tracking had been lost.
         keyframe: the frame became a keyframe (its landmarks joined the map).
         failure_reason: why the frame was not tracked (``too few map matches``, ``no robust
-            fit``, ``too few inliers``, ``implausible motion``); empty when it was tracked
-            or started a map.
+            fit``, ``too few inliers``, ``implausible motion``, ``degenerate fit off the
+            motion model``); empty when it was tracked or started a map.
+        degenerate: why the frame's pose fit was weak (``inliers in N of 48 image cells``,
+            ``inliers bunched over N % of the image``, ``near-singular pose fit``, each with
+            the weakest direction's share); empty when the fit constrained the pose well or
+            there was no fit. A degenerate fit is tracked where it agrees with the motion
+            model, else the frame is lost (``degenerate fit off the motion model``).
+        constraint_share: the tracked frame's weakest direction's share of the information
+            its inliers would give spread over the image, discounted by their spread (about
+            0.5 or more for a well-spread frame; NaN when not tracked).
     """
 
     stamp_s: float
@@ -212,6 +264,8 @@ class OdometryEstimate:
     reinitialised: bool
     keyframe: bool
     failure_reason: str = ""
+    degenerate: str = ""
+    constraint_share: float = math.nan
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -243,6 +297,7 @@ class _Failure(enum.Enum):
     NO_FIT = "no robust fit"
     TOO_FEW_INLIERS = "too few inliers"
     IMPLAUSIBLE_MOTION = "implausible motion"
+    DEGENERATE_OFF_MOTION = "degenerate fit off the motion model"
 
 
 class StereoOdometry:
@@ -263,6 +318,10 @@ class StereoOdometry:
         self._last_stamp: float | None = None
         self._good: _Motion | None = None
         self._lost = False
+        # The motion model's spread per second squared, (6, 6) in the increment, and how
+        # many innovations it averages (see _agrees_with_motion).
+        self._innovation_rate: np.ndarray | None = None
+        self._innovation_samples = 0
 
     @property
     def config(self) -> StereoOdometryConfig:
@@ -281,6 +340,8 @@ class StereoOdometry:
         self._last_stamp = None
         self._good = None
         self._lost = False
+        self._innovation_rate = None
+        self._innovation_samples = 0
 
     def process(self, stamp_s: float, ids: np.ndarray, left_uv: np.ndarray, right_uv: np.ndarray) -> OdometryEstimate:
         """Estimate the pose of one stereo frame.
@@ -319,12 +380,12 @@ class StereoOdometry:
             if stereo_count >= config.min_landmarks:
                 return self._start_map(frame)
             return self._not_tracked(frame, tracked=0, failure=_Failure.TOO_FEW_MATCHES)
-        estimate, failure, tracked = self._track(frame)
+        estimate, failure, tracked, degenerate = self._track(frame)
         if estimate is not None:
             return estimate
         if stereo_count >= config.min_landmarks and (failure is _Failure.TOO_FEW_MATCHES or self._lost):
             return self._start_map(frame)
-        return self._not_tracked(frame, tracked=tracked, failure=failure)
+        return self._not_tracked(frame, tracked=tracked, failure=failure, degenerate=degenerate)
 
     # -- states ---------------------------------------------------------------------
 
@@ -362,7 +423,8 @@ class StereoOdometry:
                                 angular_velocity=angular, covariance=covariance.copy(), inliers=0, tracked=0,
                                 state=TrackingState.INITIALISING, reinitialised=reinitialised, keyframe=True)
 
-    def _not_tracked(self, frame: StereoMeasurements, *, tracked: int, failure: _Failure) -> OdometryEstimate:
+    def _not_tracked(self, frame: StereoMeasurements, *, tracked: int, failure: _Failure,
+                     degenerate: str = "") -> OdometryEstimate:
         if self._good is None:  # no map yet: nothing to lose, the odom origin waits
             return OdometryEstimate(stamp_s=frame.stamp_s, pose=np.eye(4), linear_velocity=np.zeros(3),
                                     angular_velocity=np.zeros(3), covariance=np.zeros((6, 6)), inliers=0,
@@ -373,16 +435,22 @@ class StereoOdometry:
         return OdometryEstimate(stamp_s=frame.stamp_s, pose=pose, linear_velocity=linear, angular_velocity=angular,
                                 covariance=self._grown_covariance(frame.stamp_s), inliers=0, tracked=tracked,
                                 state=TrackingState.LOST, reinitialised=False, keyframe=False,
-                                failure_reason=failure.value)
+                                failure_reason=failure.value, degenerate=degenerate)
 
-    def _track(self, frame: StereoMeasurements) -> tuple[OdometryEstimate | None, _Failure | None, int]:
-        """Measure the frame's pose against the map; ``(estimate, None, tracked)`` or ``(None, why, tracked)``."""
+    def _track(self, frame: StereoMeasurements) -> tuple[OdometryEstimate | None, _Failure | None, int, str]:
+        """Measure the frame's pose against the map.
+
+        Returns:
+            ``(estimate, None, tracked, degenerate)`` or ``(None, why, tracked, degenerate)``:
+            ``tracked`` the frame's map matches, ``degenerate`` why its fit was weak (empty
+            when it was not, or there was none).
+        """
         config = self._config
         assert self._good is not None  # a map exists only after a good frame
         feature_index, points_odom = self._map.lookup(frame.ids)
         tracked = int(feature_index.size)
         if tracked < config.min_inliers:
-            return None, _Failure.TOO_FEW_MATCHES, tracked
+            return None, _Failure.TOO_FEW_MATCHES, tracked, ""
         predicted_pose, _, _ = self._predicted(frame.stamp_s)
         left_rect = frame.left_rect[feature_index]
         right_rect = frame.right_rect[feature_index]
@@ -392,29 +460,39 @@ class StereoOdometry:
             method=config.hypothesis_method, iterations=config.ransac_iterations,
             gate_px=config.ransac_reprojection_px, rng=self._rng)
         if hypothesis is None:
-            return None, _Failure.NO_FIT, tracked
+            return None, _Failure.NO_FIT, tracked, ""
         fit = refine_stereo_pose(self._rig, hypothesis[0], hypothesis[1], points_odom, left_rect, right_rect,
                                  gate_px=config.ransac_reprojection_px, sigma_floor_px=config.pixel_sigma_px,
                                  iterations=config.refinement_iterations)
         if fit is None:
-            return None, _Failure.NO_FIT, tracked
+            return None, _Failure.NO_FIT, tracked, ""
         if fit.inlier_count < config.min_inliers:
-            return None, _Failure.TOO_FEW_INLIERS, tracked
-        pose = invert_transform(fit.camera_T_odom)
+            return None, _Failure.TOO_FEW_INLIERS, tracked, ""
         elapsed = frame.stamp_s - self._good.stamp_s
+        constraint = self._constraint(frame, feature_index, fit, points_odom)
+        degenerate = _degenerate_reason(constraint, config)
+        # A weak fit's covariance is the fit's, inflated by the spread's discount.
+        increment_covariance = fit.covariance / max(constraint.spread, 1e-6)
+        predicted_camera = invert_transform(predicted_pose)
+        innovation = _increment(predicted_camera, fit.camera_T_odom)
+        if degenerate and not self._agrees_with_motion(innovation, increment_covariance, predicted_camera, elapsed):
+            return None, _Failure.DEGENERATE_OFF_MOTION, tracked, degenerate
+        pose = invert_transform(fit.camera_T_odom)
         translation, rotation = relative_motion(self._good.pose, pose)
         if (translation > config.max_speed_mps * elapsed + config.motion_tolerance_m
                 or rotation > config.max_angular_speed_rad_s * elapsed + config.motion_tolerance_rad):
-            return None, _Failure.IMPLAUSIBLE_MOTION, tracked
+            return None, _Failure.IMPLAUSIBLE_MOTION, tracked, degenerate
+        if not degenerate:
+            self._learn_motion_noise(innovation, elapsed)
 
         # Velocity over the interval since the last measured pose, in the current camera frame.
         linear = pose[:3, :3].T @ (pose[:3, 3] - self._good.pose[:3, 3]) / elapsed
         angular = rotvec_from_rotation(self._good.pose[:3, :3].T @ pose[:3, :3]) / elapsed
         # The fit's increment acts on camera_T_odom; to first order it moves the camera
         # position by -R rho and turns it by -R phi in the odom frame (R = odom_R_camera).
-        to_odom = np.zeros((6, 6))
-        to_odom[:3, :3] = to_odom[3:, 3:] = pose[:3, :3]
-        covariance = to_odom @ fit.covariance @ to_odom.T
+        to_odom = _block_rotation(pose[:3, :3])
+        covariance = to_odom @ increment_covariance @ to_odom.T
+        covariance = 0.5 * (covariance + covariance.T)
         self._good = _Motion(frame.stamp_s, pose, linear, angular, covariance, frame.stamp_s)
         self._lost = False
 
@@ -432,7 +510,60 @@ class StereoOdometry:
         return OdometryEstimate(stamp_s=frame.stamp_s, pose=pose.copy(), linear_velocity=linear,
                                 angular_velocity=angular, covariance=covariance, inliers=fit.inlier_count,
                                 tracked=tracked, state=TrackingState.TRACKING, reinitialised=False,
-                                keyframe=is_keyframe), None, tracked
+                                keyframe=is_keyframe, degenerate=degenerate,
+                                constraint_share=constraint.weakest), None, tracked, degenerate
+
+    def _constraint(self, frame: StereoMeasurements, feature_index: np.ndarray, fit: StereoPoseFit,
+                    points_odom: np.ndarray) -> PoseConstraint:
+        """How well the fit's inliers constrain the pose (:func:`pose_constraint`)."""
+        config = self._config
+        camera_T_odom = fit.camera_T_odom  # noqa: N806
+        camera_points = points_odom[fit.inliers] @ camera_T_odom[:3, :3].T + camera_T_odom[:3, 3]
+        left = self._calibration.left
+        return pose_constraint(self._rig, fit.information, frame.left_uv[feature_index[fit.inliers]],
+                               camera_points[:, 2],
+                               left.width, left.height, min_cells=config.degenerate_min_cells,
+                               min_hull_share=config.degenerate_min_hull_share)
+
+    def _agrees_with_motion(self, innovation: np.ndarray, covariance: np.ndarray, predicted: np.ndarray,
+                            elapsed: float) -> bool:
+        """Whether a fit's innovation is explained by its own covariance and the prediction's.
+
+        The chi-square test of the innovation (fit minus constant-velocity prediction, in
+        the increment) against its expected spread: the fit's covariance, the prediction's
+        (a constant-velocity step from the last two poses carries about ``4 + 1`` times the
+        last pose's covariance) and the motion model's spread over ``elapsed``. That spread
+        is learnt from the innovations per second of the last ``motion_noise_frames``
+        well-constrained frames (adaptive process noise, Mehra 1970), so it follows a
+        hovering rig as it follows a turning one; before there is any, the speed bounds
+        give it.
+
+        Args:
+            innovation: ``(6,)`` increment from the prediction to the fit.
+            covariance: ``(6, 6)`` the fit's covariance in the increment.
+            predicted: ``(4, 4)`` the predicted camera_T_odom.
+            elapsed: seconds since the last good frame.
+        """
+        config = self._config
+        assert self._good is not None
+        rate = self._innovation_rate
+        if rate is None:
+            rate = np.diag([config.max_speed_mps] * 3 + [config.max_angular_speed_rad_s] * 3) ** 2
+        from_odom = _block_rotation(predicted[:3, :3])
+        expected = covariance + 5.0 * (from_odom @ self._good.covariance @ from_odom.T) + rate * elapsed**2
+        try:
+            distance = float(innovation @ np.linalg.solve(expected, innovation))
+        except np.linalg.LinAlgError:
+            return False
+        return distance <= config.motion_gate_chi2
+
+    def _learn_motion_noise(self, innovation: np.ndarray, elapsed: float) -> None:
+        """Average a well-constrained frame's innovation ``(6,)`` per second into the motion model's spread."""
+        sample = np.outer(innovation, innovation) / elapsed**2
+        self._innovation_samples = min(self._innovation_samples + 1, self._config.motion_noise_frames)
+        weight = 1.0 / self._innovation_samples
+        self._innovation_rate = sample if self._innovation_rate is None else (
+            (1.0 - weight) * self._innovation_rate + weight * sample)
 
     # -- keyframes ------------------------------------------------------------------
 
@@ -456,3 +587,29 @@ class StereoOdometry:
             return True
         parallax = np.linalg.norm(frame.left_uv[in_frame] - newest.feature_uv[in_keyframe], axis=1)
         return bool(np.median(parallax) > config.keyframe_parallax_px)
+
+
+def _block_rotation(rotation: np.ndarray) -> np.ndarray:
+    """``(6, 6)`` ``diag(R, R)``: moves a (translation, rotation) covariance by the rotation ``R``."""
+    block = np.zeros((6, 6))
+    block[:3, :3] = block[3:, 3:] = rotation
+    return block
+
+
+def _increment(start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """``(6,)`` ``(rho, phi)`` taking camera_T_odom ``start`` to ``end`` (both ``(4, 4)``), as the fit updates it."""
+    phi = rotvec_from_rotation(end[:3, :3] @ start[:3, :3].T)
+    rho = end[:3, 3] - rotation_from_rotvec(phi) @ start[:3, 3]
+    return np.concatenate([rho, phi])
+
+
+def _degenerate_reason(constraint: PoseConstraint, config: StereoOdometryConfig) -> str:
+    """Why a fit's geometry is weak; empty for a well-constrained fit."""
+    weakest = f"weakest direction {100.0 * constraint.weakest:.0f} % of a spread frame's information"
+    if constraint.cells < config.degenerate_min_cells:
+        return f"inliers in {constraint.cells} of {GRID_COLUMNS * GRID_ROWS} image cells ({weakest})"
+    if constraint.hull_share < config.degenerate_min_hull_share:
+        return f"inliers bunched over {100.0 * constraint.hull_share:.0f} % of the image ({weakest})"
+    if constraint.weakest < config.degenerate_min_information:
+        return f"near-singular pose fit ({weakest})"
+    return ""

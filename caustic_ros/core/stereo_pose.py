@@ -81,6 +81,8 @@ class StereoPoseFit:
             (translation first), ``sigma^2 (J^T J)^-1`` over the inliers.
         sigma_px: the pixel noise used in ``covariance``: the larger of the configured
             floor and the inliers' residual RMS.
+        information: ``(6, 6) float64`` ``J^T J`` over the inliers (squared pixels per
+            squared unit of the increment): ``covariance = sigma_px^2 information^-1``.
     """
 
     camera_T_odom: np.ndarray  # noqa: N815
@@ -88,6 +90,7 @@ class StereoPoseFit:
     stereo_conflicts: np.ndarray
     covariance: np.ndarray
     sigma_px: float
+    information: np.ndarray
 
     @property
     def inlier_count(self) -> int:
@@ -258,6 +261,20 @@ def _jacobians(rig: RectifiedRig, camera_points: np.ndarray,
     return _project(rig, rect), jacobians
 
 
+def stereo_information(rig: RectifiedRig, camera_points: np.ndarray, has_right: np.ndarray) -> np.ndarray:
+    """``(6, 6)`` ``J^T J`` of the rectified reprojections of landmarks with respect to ``(rho, phi)``.
+
+    Args:
+        rig: rectified geometry.
+        camera_points: ``(M, 3)`` landmarks in the left optical frame.
+        has_right: ``(M,) bool`` the landmarks also observed in the right image.
+    """
+    _, left_jac = _jacobians(rig, camera_points, 0.0)
+    _, right_jac = _jacobians(rig, camera_points[has_right], rig.baseline_m)
+    rows = np.concatenate([left_jac, right_jac]).reshape(-1, 6)
+    return rows.T @ rows
+
+
 def _residuals_and_jacobians(rig: RectifiedRig, camera_T_odom: np.ndarray, points_odom: np.ndarray,  # noqa: N803
                              left_rect: np.ndarray, right_rect: np.ndarray,
                              has_right: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -353,4 +370,5 @@ def refine_stereo_pose(rig: RectifiedRig, camera_T_odom: np.ndarray, inliers: np
     if not np.all(np.isfinite(covariance)):
         return None
     return StereoPoseFit(camera_T_odom=pose, inliers=selected, stereo_conflicts=conflicts,
-                         covariance=0.5 * (covariance + covariance.T), sigma_px=sigma)
+                         covariance=0.5 * (covariance + covariance.T), sigma_px=sigma,
+                         information=0.5 * (information + information.T))

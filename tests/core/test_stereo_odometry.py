@@ -431,3 +431,63 @@ def test_rendered_seabed_sequence_is_tracked_within_a_few_percent(rendered: Rend
     assert all(e.state == "tracking" for e in estimates[1:])
     assert min(e.inliers for e in estimates[1:]) > 100
     assert trajectory_error_percent(estimates, world_T_camera) < 2.0
+
+
+def _only_within(frame: StereoFrame, centre: tuple[float, float], half_size: tuple[float, float]) -> StereoFrame:
+    """The frame's features whose left pixel lies in a box: everything else went out of sight."""
+    offset = np.abs(frame.left_uv - np.asarray(centre))
+    keep = (offset[:, 0] < half_size[0]) & (offset[:, 1] < half_size[1])
+    return StereoFrame(frame.stamp_s, frame.ids[keep], frame.left_uv[keep], frame.right_uv[keep])
+
+
+def test_a_spread_frame_is_not_degenerate_and_a_bunched_one_says_why() -> None:
+    sequence = seabed_sequence(seconds=2.0, seed=7, outlier_fraction=0.0, density_per_m2=600.0)
+    frames = list(sequence.frames)
+    spread = run_odometry(StereoOdometry(sequence.calibration), frames)
+    assert all(e.state == "tracking" and e.degenerate == "" for e in spread[1:])
+    assert min(e.constraint_share for e in spread[1:]) > 0.3
+    for k in range(10, 21):  # a stretch where only a patch of the seabed is seen
+        frames[k] = _only_within(frames[k], (420.0, 200.0), (70.0, 60.0))
+    bunched = run_odometry(StereoOdometry(sequence.calibration), frames)
+    for k in range(10, 21):
+        estimate = bunched[k]
+        assert estimate.state == "tracking", estimate.failure_reason
+        assert estimate.degenerate.startswith("inliers in ") and "of 48 image cells" in estimate.degenerate
+        assert estimate.constraint_share < 0.05
+        # The covariance grows by more than the inlier count explains: the patch leaves a
+        # sideways shift and a turn nearly alike.
+        ratio = np.trace(estimate.covariance[:3, :3]) / np.trace(spread[k].covariance[:3, :3])
+        assert ratio > 5 * spread[k].inliers / estimate.inliers
+    assert all(e.degenerate == "" for e in bunched[22:])
+    assert trajectory_error_percent(bunched, sequence.world_T_camera) < 1.0
+
+
+def test_a_degenerate_fit_off_the_motion_model_does_not_pull_the_path() -> None:
+    # One frame's features look as if the rig had slid 4 cm sideways in 0.1 s: within the
+    # speed bounds, so a well-spread frame showing it is believed (it may be true), but a
+    # frame seeing only one patch could as well have turned, and is not.
+    slide = np.eye(4)
+    slide[0, 3] = 0.04
+    sequence = seabed_sequence(seconds=3.0, seed=2, outlier_fraction=0.0, density_per_m2=600.0,
+                               seen_from={15: slide})
+    truth = invert_transform(sequence.world_T_camera[0]) @ sequence.world_T_camera[15]
+    spread = run_odometry(StereoOdometry(sequence.calibration), sequence.frames)
+    assert spread[15].state == "tracking" and spread[15].degenerate == ""
+    assert np.linalg.norm(spread[15].pose[:3, 3] - truth[:3, 3]) > 0.03
+    frames = list(sequence.frames)
+    frames[15] = _only_within(frames[15], (420.0, 200.0), (70.0, 60.0))
+    estimates = run_odometry(StereoOdometry(sequence.calibration), frames)
+    glitch = estimates[15]
+    assert glitch.state == "lost" and glitch.failure_reason == "degenerate fit off the motion model"
+    assert "image cells" in glitch.degenerate and glitch.tracked > 50
+    assert np.linalg.norm(glitch.pose[:3, 3] - truth[:3, 3]) < 0.005
+    assert estimates[16].state == "tracking" and not estimates[16].reinitialised
+    assert trajectory_error_percent(estimates, sequence.world_T_camera) < 1.0
+
+
+def test_degenerate_settings_are_checked() -> None:
+    for values in ({"degenerate_min_cells": 0}, {"degenerate_min_cells": 49}, {"degenerate_min_information": 0.0},
+                   {"degenerate_min_hull_share": 1.5}, {"motion_noise_frames": 0}, {"motion_gate_chi2": -1.0}):
+        with pytest.raises(ConfigError) as error:
+            StereoOdometryConfig(**values)  # type: ignore[arg-type]
+        assert "\n" not in str(error.value)
