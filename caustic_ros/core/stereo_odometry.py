@@ -329,6 +329,11 @@ class StereoOdometry:
         return self._config
 
     @property
+    def calibration(self) -> StereoCalibration:
+        """The rig."""
+        return self._calibration
+
+    @property
     def local_map(self) -> LocalMap:
         """The keyframe window and its fused landmarks."""
         return self._map
