@@ -3,9 +3,12 @@
 Each frame, the previous frame's features are followed into the new one (pyramidal
 Lucas–Kanade with a forward–backward check, or cross-checked descriptor matching),
 tracks whose descriptor support now touches a caustic are dropped — caustics move with
-the waves and sweep over tracked features — and grid cells left with fewer than their
-quota get new features. Every feature carries its pixel velocity (px/s between the two
-stamps) and its age, which VINS-Fusion's estimator reads from the feature message.
+the waves and sweep over tracked features — and the cells left emptiest get new
+features. ``max_features`` caps tracked and new together: where the tracks alone exceed
+it, the longest-lived are kept, shared out over the grid cells (VINS-Fusion keeps the
+longest-tracked too), and new features take only what the tracks leave. Every feature
+carries its pixel velocity (px/s between the two stamps) and its age, which VINS-Fusion's
+estimator reads from the feature message.
 
 numpy/cv2 only; one tracker per camera, one caller at a time.
 """
@@ -19,7 +22,9 @@ from caustic_ros.core.features import (
     FeatureConfig,
     Features,
     PreparedImage,
+    cell_of,
     detect_prepared,
+    fill_cells_evenly,
     match_descriptors,
     prepare_image,
     support_radii,
@@ -147,12 +152,24 @@ class FeatureTracker:
                         velocities=velocities[ok].astype(np.float32), ages=(features.ages[ok] + 1).astype(np.int32))
 
     def _replenish(self, prepared: PreparedImage, tracked: Features | None) -> Features:
+        if tracked is not None and len(tracked) > self.config.max_features:
+            tracked = self._longest_lived(tracked, prepared.shape)
         occupied = None if tracked is None else tracked.points
         new = detect_prepared(prepared, self.config, occupied=occupied)
         new = self._with_new_ids(new)
         if tracked is None:
             return new
         return _concatenate(tracked, new)
+
+    def _longest_lived(self, tracked: Features, shape: tuple[int, int]) -> Features:
+        """The ``max_features`` tracks to keep: the oldest of each cell first, every cell in turn."""
+        config = self.config
+        cells = cell_of(tracked.points, shape, config)
+        # Older tracks first; among equals the earlier id, which was detected first.
+        priority = tracked.ages.astype(np.float64) - tracked.ids.astype(np.float64) / (float(tracked.ids.max()) + 1.0)
+        keep = fill_cells_evenly(cells, priority, np.zeros(config.grid_cols * config.grid_rows, np.int64),
+                                 config.max_features)
+        return tracked.subset(np.sort(keep))
 
     def _detect_and_match(self, prepared: PreparedImage, previous: Features | None, gap_s: float | None) -> Features:
         current = detect_prepared(prepared, self.config)

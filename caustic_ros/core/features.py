@@ -16,6 +16,15 @@ Shi–Tomasi corners, with two additions that the synthetic world showed to matt
   large margins).
 * **Local normalisation** (:mod:`caustic_ros.core.photometric`): the light between the
   lines changes too, and masking alone does not bring matches back.
+* **Detection per grid cell.** ``cv2.goodFeaturesToTrack`` measures every corner against
+  the strongest of the whole image, so one high-contrast object on a weak seabed (a survey
+  board on fine sand) takes the whole budget. Shi–Tomasi corners are measured against the
+  strongest of their own cell instead (as ORB-SLAM's FAST thresholds are per cell), above
+  an absolute floor that the camera's noise alone does not reach, and the budget
+  (``max_features``, tracked and new together) is shared out emptiest cell first. Measured
+  on a rendered sand seabed at a fifth of its contrast with one checkerboard in view
+  (640x480, noise 2 grey levels, JPEG 90): 24 features in 4 of 48 cells before, 250 in 48
+  after; a cell of flat silt stays empty (at most one noise corner over three noise seeds).
 
 Measured on the synthetic world (training families only: sand_ripples, pebbles, cobbles,
 flat_rock, mixed_bright, two scenes each; seagrass and boulders are held out), 640x480, a
@@ -74,12 +83,19 @@ import dataclasses
 import functools
 import math
 import threading
+from collections.abc import Callable
 
 import cv2
 import numpy as np
 
 from caustic_ros.core.light_field import flattened
-from caustic_ros.core.photometric import clean_pixels, grey_image, locally_normalised
+from caustic_ros.core.photometric import (
+    NORMALISED_MEAN_LEVEL,
+    clean_pixels,
+    grey_image,
+    local_normalisation,
+    sensor_noise_std,
+)
 from caustic_ros.errors import ConfigError, GeometryError
 
 #: Detectors by name; "shi_tomasi" gives corners without descriptors (tracked by KLT).
@@ -101,6 +117,14 @@ LK_EPSILON_PX = 0.03
 _MAX_DISC_CHECK_PX = 16.0
 #: Matches used by the RANSAC fit of :func:`match_inliers`; below this the count is 0.
 _MIN_FUNDAMENTAL_MATCHES = 8
+#: Share of pixels at which the sensor noise alone reaches the corner floor of the
+#: Shi–Tomasi detection: about three pixels in a 640x480 frame of pure noise, so that a
+#: cell without texture stays empty. (At 1e-4 a flat 80x80 cell of noise 2 grey levels
+#: kept one to four noise corners.)
+NOISE_CORNER_RATE = 1e-5
+#: Largest disparity searched by default, as a share of the image width: 160 px at 640,
+#: above the ~130 px of a 12 cm baseline at 0.5 m with a 70 degree lens.
+DEFAULT_MAX_DISPARITY_SHARE = 0.25
 
 @dataclasses.dataclass(frozen=True)
 class FeatureConfig:
@@ -108,9 +132,12 @@ class FeatureConfig:
 
     Attributes:
         detector: one of :data:`DETECTORS`.
-        max_features: most features per image, over all grid cells.
-        grid_cols, grid_rows: bucketing grid; each cell keeps at most
-            ``ceil(max_features / (grid_cols * grid_rows))`` features, strongest first.
+        max_features: most features per image, over all grid cells, tracked and new
+            together (a true cap).
+        grid_cols, grid_rows: bucketing grid. Shi–Tomasi corners are detected per cell,
+            each cell with its own threshold; the budget is shared out by filling the
+            emptiest cells first (a cell at ``per_cell`` features takes more only once
+            every cell with texture left has as many), strongest first within a cell.
         margin_scale: share of the detector's descriptor support radius
             (:data:`SUPPORT_PER_SIZE`, or the KLT window's half-diagonal) that must be free
             of caustic pixels around a feature; 0 = only the feature's own pixel.
@@ -134,8 +161,18 @@ class FeatureConfig:
             :func:`~caustic_ros.core.feature_tracker.consistent_with_one_motion`).
         min_distance_px: least distance between two features (Shi–Tomasi spacing, and
             new features kept this far from tracked ones).
-        quality_level: Shi–Tomasi's share of the strongest corner a corner must reach.
-        max_disparity_px: stereo: largest disparity searched (rectified pixels).
+        quality_level: Shi–Tomasi's share of the strongest corner of its grid cell a
+            corner must reach.
+        noise_std_grey: temporal noise of the camera at mid-grey, in 8-bit grey levels:
+            sets the absolute floor under which a corner response is taken for noise
+            (see :func:`shi_tomasi_cell_corners`); 0 = no floor.
+        max_disparity_px: stereo: largest disparity searched (rectified pixels); None =
+            :data:`DEFAULT_MAX_DISPARITY_SHARE` of the image width.
+        stereo_min_score: stereo: least normalised cross-correlation of a left patch
+            and its right match along the rectified row.
+        stereo_uniqueness: stereo: the best match's dissimilarity (1 - correlation) must
+            be below this share of the next best match's, a window's half-width away
+            (1 = no check).
         max_row_error_px: stereo: largest row difference of a rectified correspondence.
         ransac_px: :func:`match_inliers`: distance to the epipolar line of an inlier.
     """
@@ -157,7 +194,10 @@ class FeatureConfig:
     track_ransac_px: float = 1.0
     min_distance_px: float = 8.0
     quality_level: float = 0.01
-    max_disparity_px: float = 160.0
+    noise_std_grey: float = 2.0
+    max_disparity_px: float | None = None
+    stereo_min_score: float = 0.5
+    stereo_uniqueness: float = 0.9
     max_row_error_px: float = 1.5
     ransac_px: float = 1.0
 
@@ -189,7 +229,13 @@ class FeatureConfig:
             (self.track_ransac_px > 0.0, f"track RANSAC threshold must be > 0 px, got {self.track_ransac_px}"),
             (self.min_distance_px >= 0.0, f"min feature distance must be >= 0 px, got {self.min_distance_px}"),
             (0.0 < self.quality_level < 1.0, f"quality level must be in (0, 1), got {self.quality_level}"),
-            (self.max_disparity_px > 0.0, f"max disparity must be > 0 px, got {self.max_disparity_px}"),
+            (0.0 <= self.noise_std_grey <= 64.0,
+             f"noise std must be in [0, 64] grey levels, got {self.noise_std_grey}"),
+            (self.max_disparity_px is None or self.max_disparity_px > 0.0,
+             f"max disparity must be > 0 px or None, got {self.max_disparity_px}"),
+            (-1.0 <= self.stereo_min_score < 1.0, f"stereo min score must be in [-1, 1), got {self.stereo_min_score}"),
+            (0.0 < self.stereo_uniqueness <= 1.0,
+             f"stereo uniqueness must be in (0, 1] (1 = off), got {self.stereo_uniqueness}"),
             (self.max_row_error_px > 0.0, f"max row error must be > 0 px, got {self.max_row_error_px}"),
             (self.ransac_px > 0.0, f"RANSAC threshold must be > 0 px, got {self.ransac_px}"),
         )
@@ -199,8 +245,14 @@ class FeatureConfig:
 
     @property
     def per_cell(self) -> int:
-        """Most features one bucketing cell keeps."""
+        """Features every cell is filled to before any cell takes more."""
         return math.ceil(self.max_features / (self.grid_cols * self.grid_rows))
+
+    def max_disparity_for(self, width: int) -> float:
+        """Largest disparity searched in images ``width`` pixels wide."""
+        if self.max_disparity_px is not None:
+            return float(self.max_disparity_px)
+        return DEFAULT_MAX_DISPARITY_SHARE * width
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -274,11 +326,14 @@ class PreparedImage:
             where it was not computed: see ``clean``).
         clean: ``(H, W) uint8`` 255 = caustic-free, or None without a mask. An image
             prepared without distances checks supports on these pixels directly.
+        local_mean: ``(H, W) float32`` the camera's grey levels ``grey`` was divided by
+            (locally normalised images), or None where ``grey`` is the camera's own scale.
     """
 
     grey: np.ndarray
     clean_distance: np.ndarray | None
     clean: np.ndarray | None = None
+    local_mean: np.ndarray | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -290,6 +345,18 @@ class PreparedImage:
         if self.clean_distance is None and self.clean is not None:
             object.__setattr__(self, "clean_distance", cv2.distanceTransform(self.clean, cv2.DIST_L2, 5))
         return self.clean_distance
+
+    def noise_std(self, rows: np.ndarray, columns: np.ndarray, mid_grey_std: float) -> np.ndarray:
+        """``(N,) float32`` sensor noise of ``grey`` at pixels ``(rows, columns)``, in its grey levels.
+
+        The camera's noise (:func:`~caustic_ros.core.photometric.sensor_noise_std`) at the
+        pixel's brightness, scaled as the normalisation scaled that pixel: dividing by a dark
+        local mean amplifies its noise as much as its texture.
+        """
+        if self.local_mean is None:
+            return sensor_noise_std(self.grey[rows, columns], mid_grey_std)
+        mean = self.local_mean[rows, columns]
+        return sensor_noise_std(mean, mid_grey_std) * (np.float32(NORMALISED_MEAN_LEVEL) / mean)
 
     def support_is_clean(self, points: np.ndarray, radii: np.ndarray | float) -> np.ndarray:
         """``(N,) bool``: True where no caustic pixel lies within ``radii`` of ``points`` ``(N, 2)``
@@ -332,15 +399,16 @@ def prepare_image(image: np.ndarray, mask: np.ndarray | None, config: FeatureCon
     """
     grey = grey_image(image)
     clean = clean_pixels(mask, grey.shape)
+    mean = None
     if config.flatten and gain is not None:
         grey = flattened(grey, gain)
     elif config.normalise:
-        grey = locally_normalised(grey, clean if config.normalise_clean_only else None,
-                                  config.normalise_sigma * max(grey.shape))
+        grey, mean = local_normalisation(grey, clean if config.normalise_clean_only else None,
+                                         config.normalise_sigma * max(grey.shape))
     distance = None
     if clean is not None and distances:
         distance = cv2.distanceTransform(clean, cv2.DIST_L2, 5)
-    return PreparedImage(grey=grey, clean_distance=distance, clean=clean)
+    return PreparedImage(grey=grey, clean_distance=distance, clean=clean, local_mean=mean)
 
 
 def support_radii(sizes: np.ndarray, config: FeatureConfig) -> np.ndarray:
@@ -371,9 +439,9 @@ def detect_features(image: np.ndarray, mask: np.ndarray | None = None,
         config: detector, bucketing, margin and normalisation.
 
     Returns:
-        At most ``config.max_features`` features, at most ``config.per_cell`` per grid
-        cell, none whose descriptor support (times ``margin_scale``) touches a caustic
-        pixel; ids 0..N-1, velocities zero, ages zero.
+        At most ``config.max_features`` features spread over the grid (the emptiest cells
+        filled first), none whose descriptor support (times ``margin_scale``) touches a
+        caustic pixel; ids 0..N-1, velocities zero, ages zero.
 
     Raises:
         ImageEncodingError: empty image or unsupported dtype / channels.
@@ -390,20 +458,21 @@ def detect_prepared(prepared: PreparedImage, config: FeatureConfig, *,
         prepared: from :func:`prepare_image` with the same ``config``.
         config: detector and bucketing.
         occupied: ``(K, 2)`` points of features already kept (a tracker's tracks): they
-            count against their cells' quota and new features keep
-            ``config.min_distance_px`` away from them.
+            count against the budget (``max_features - K`` new ones at most) and their
+            cells' fill, and new features keep ``config.min_distance_px`` away from them.
 
     Returns:
         The new features only, ids 0..N-1.
     """
     occupied = np.zeros((0, 2), np.float32) if occupied is None else np.asarray(occupied, np.float32).reshape(-1, 2)
-    quota = _cell_quota(occupied, prepared.shape, config)
-    if not quota.any():
+    budget = config.max_features - len(occupied)
+    if budget <= 0:
         return _empty_for(config)
+    filled = np.bincount(cell_of(occupied, prepared.shape, config), minlength=config.grid_cols * config.grid_rows)
     if config.detector == "shi_tomasi":
         points, responses = _shi_tomasi(prepared, config, occupied)
         sizes = np.full(len(points), config.klt_window_px, np.float32)
-        keep = _bucket(points, responses, prepared.shape, config, quota)
+        keep = _bucket(points, responses, prepared.shape, config, filled, budget)
         return _features(points[keep], None, sizes[keep], responses[keep])
     detector = _detector(config)
     allowed = _farther_than(prepared.distances(), _PIXEL_SLACK)
@@ -417,7 +486,7 @@ def detect_prepared(prepared: PreparedImage, config: FeatureConfig, *,
     if len(occupied) and config.min_distance_px > 0:
         good &= _far_from(points, occupied, config.min_distance_px)
     candidates = np.flatnonzero(good)
-    keep = candidates[_bucket(points[candidates], responses[candidates], prepared.shape, config, quota)]
+    keep = candidates[_bucket(points[candidates], responses[candidates], prepared.shape, config, filled, budget)]
     # Descriptors only for the survivors: computing them is most of the cost.
     kept_keypoints = [keypoints[i] for i in keep]
     kept_keypoints, descriptors = detector.compute(prepared.grey, kept_keypoints)
@@ -446,6 +515,83 @@ def shi_tomasi_corners(grey: np.ndarray, allowed: np.ndarray | None, *, max_corn
     if corners is None:
         return np.zeros((0, 2), np.float32)
     return corners.reshape(-1, 2).astype(np.float32)
+
+
+def shi_tomasi_cell_corners(grey: np.ndarray, allowed: np.ndarray | None, *, grid: tuple[int, int],
+                            quality_level: float, min_distance_px: float, block_size: int,
+                            floor: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Shi–Tomasi corners with a threshold per grid cell and an absolute floor.
+
+    ``cv2.goodFeaturesToTrack`` keeps corners above ``quality_level`` times the strongest
+    corner of the whole image, so one high-contrast object (a survey target on fine sand)
+    raises the bar above every corner of the seabed around it. Here each cell's corners
+    are measured against that cell's own strongest, as ORB-SLAM detects FAST corners per
+    cell with a threshold of their own; the floor keeps a cell without usable texture
+    empty instead of filling it with the strongest of its noise. Corners are kept
+    ``min_distance_px`` apart strongest first, as goodFeaturesToTrack keeps them, across
+    cell borders too.
+
+    Args:
+        grey: ``(H, W) uint8``.
+        allowed: ``(H, W) uint8``, non-zero where a corner may lie, or None.
+        grid: ``(columns, rows)`` of the cells.
+        quality_level: share of its cell's strongest corner a corner must reach.
+        min_distance_px: least distance between two corners.
+        block_size: the structure tensor's window, as OpenCV's.
+        floor: ``floor(rows, columns)`` gives the least response ``(N,)`` a corner at
+            those pixels must have, or None for no floor.
+
+    Returns:
+        ``(N, 2) float32`` corner positions and ``(N,) float32`` their responses (the
+        smaller structure-tensor eigenvalue, ``cv2.cornerMinEigenVal``), strongest first.
+    """
+    response = cv2.cornerMinEigenVal(grey, block_size, ksize=3)
+    strongest = cv2.minMaxLoc(response, allowed)[1]
+    if not strongest > 0.0:
+        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+    height, width = grey.shape
+    grid_cols, grid_rows = grid
+    # goodFeaturesToTrack does the spacing; its own threshold is set below every cell's
+    # (the weakest corner any cell could keep), the cells' and the floor are applied after.
+    lowest = strongest
+    if floor is not None:
+        rows, columns = np.mgrid[0:height:8, 0:width:8]
+        lowest = float(floor(rows.ravel(), columns.ravel()).min())
+    # Half of it: the floor was sampled on a coarse grid of pixels, not at every one.
+    level = min(quality_level, max(0.5 * lowest / strongest, 1e-6))
+    corners = cv2.goodFeaturesToTrack(grey, 0, level, min_distance_px, mask=allowed, blockSize=block_size)
+    if corners is None:
+        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+    points = corners.reshape(-1, 2).astype(np.float32)
+    columns = np.clip(np.rint(points[:, 0]).astype(np.intp), 0, width - 1)
+    rows = np.clip(np.rint(points[:, 1]).astype(np.intp), 0, height - 1)
+    values = response[rows, columns]
+    keep = np.ones(len(points), bool) if floor is None else values >= floor(rows, columns)
+    cells = (rows * grid_rows // height) * grid_cols + columns * grid_cols // width
+    cell_strongest = np.zeros(grid_cols * grid_rows, np.float32)
+    np.maximum.at(cell_strongest, cells[keep], values[keep])
+    keep &= values >= np.float32(quality_level) * cell_strongest[cells]
+    order = np.flatnonzero(keep)[np.argsort(-values[keep], kind="stable")]
+    return points[order], values[order].astype(np.float32)
+
+
+@functools.lru_cache(maxsize=8)
+def noise_response_quantile(block_size: int, rate: float = NOISE_CORNER_RATE) -> float:
+    """The corner response that white noise of unit standard deviation exceeds at a share
+    ``rate`` of its pixels (``cv2.cornerMinEigenVal``, 3x3 Sobel, in the units of a float
+    image: multiply by the noise variance and divide by 255^2 for a uint8 image).
+
+    Measured once on a seeded noise image: the distribution has no closed form
+    (the smaller eigenvalue of a correlated 2x2 scatter matrix), but it is the noise's,
+    not a scene's.
+    """
+    # A million pixels: ten above the quantile at the default rate, a stable estimate.
+    noise = np.random.default_rng(0).standard_normal((1024, 1024)).astype(np.float32)
+    margin = block_size + 2
+    response = cv2.cornerMinEigenVal(noise, block_size, ksize=3)[margin:-margin, margin:-margin].ravel()
+    rank = min(response.size - 1, int(round((1.0 - rate) * (response.size - 1))))
+    return float(np.partition(response, rank)[rank])
 
 
 def track_points_lk(previous: np.ndarray, current: np.ndarray, points: np.ndarray, *, window_px: int, levels: int,
@@ -650,18 +796,28 @@ def _shi_tomasi(prepared: PreparedImage, config: FeatureConfig,
     radius = config.margin_scale * klt_support_px(config)
     allowed = _farther_than(prepared.distances(), radius + _PIXEL_SLACK)
     if len(occupied) and config.min_distance_px > 0:
-        allowed = np.ones(prepared.shape, np.uint8) if allowed is None else allowed
+        allowed = np.ones(prepared.shape, np.uint8) if allowed is None else allowed.copy()
         for u, v in np.rint(occupied).astype(int):
             cv2.circle(allowed, (int(u), int(v)), int(math.ceil(config.min_distance_px)), 0, -1)
     block = max(3, config.klt_window_px // 4 | 1)
-    points = shi_tomasi_corners(prepared.grey, allowed, max_corners=4 * config.max_features,
-                                quality_level=config.quality_level, min_distance_px=config.min_distance_px,
-                                block_size=block)
-    if len(points) == 0:
-        return points, np.zeros(0, np.float32)
-    # goodFeaturesToTrack returns corners strongest first: the rank is the response.
-    responses = np.linspace(1.0, 0.5, len(points), dtype=np.float32)
-    return points, responses
+    floor = None
+    if config.noise_std_grey > 0:
+        # The floor is what the camera's noise alone reaches (at a share NOISE_CORNER_RATE
+        # of its pixels), not a share of any scene's corners: the response of a
+        # corner is the smaller eigenvalue of the gradients' scatter, which for noise of
+        # standard deviation s is s^2 times that of unit noise. A cell whose strongest
+        # corner stays below it has no texture that a 3x3 block can tell from noise, and
+        # stays empty however weak its neighbours are. The noise is the pixel's, after the
+        # normalisation scaled it (a dark local mean amplifies noise and texture alike).
+        unit = noise_response_quantile(block) / 255.0**2
+
+        def floor(rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
+            noise = prepared.noise_std(rows, columns, config.noise_std_grey)
+            return np.float32(unit) * noise * noise
+
+    return shi_tomasi_cell_corners(prepared.grey, allowed, grid=(config.grid_cols, config.grid_rows),
+                                   quality_level=config.quality_level, min_distance_px=config.min_distance_px,
+                                   block_size=block, floor=floor)
 
 
 def _farther_than(distance: np.ndarray | None, limit: float) -> np.ndarray | None:
@@ -701,31 +857,45 @@ def _no_caustic_within(clean: np.ndarray, rows: np.ndarray, columns: np.ndarray,
     return ~caustic.any(axis=1)
 
 
-def _cells(points: np.ndarray, shape: tuple[int, int], config: FeatureConfig) -> np.ndarray:
+def cell_of(points: np.ndarray, shape: tuple[int, int], config: FeatureConfig) -> np.ndarray:
+    """``(N,) intp`` the bucketing cell (row-major) of each point ``(N, 2)`` of an image of ``shape`` ``(H, W)``."""
     height, width = shape
     columns = np.clip((points[:, 0] * config.grid_cols / width).astype(np.intp), 0, config.grid_cols - 1)
     rows = np.clip((points[:, 1] * config.grid_rows / height).astype(np.intp), 0, config.grid_rows - 1)
     return rows * config.grid_cols + columns
 
 
-def _cell_quota(occupied: np.ndarray, shape: tuple[int, int], config: FeatureConfig) -> np.ndarray:
-    """``(cells,) int``: how many new features each cell may still take."""
-    counts = np.bincount(_cells(occupied, shape, config), minlength=config.grid_cols * config.grid_rows)
-    return np.maximum(config.per_cell - counts, 0)
+def fill_cells_evenly(cells: np.ndarray, priority: np.ndarray, filled: np.ndarray, budget: int) -> np.ndarray:
+    """Indices of at most ``budget`` items shared out over grid cells, emptiest cells first.
+
+    Each cell's items are ranked by ``priority`` (highest first); an item's level is its
+    cell's ``filled`` count plus its rank. Items are taken by level, then priority: every
+    cell reaches one more item before any cell gets two more, so one busy cell cannot
+    take the budget while others have items left (water-filling, a max-min fair share).
+
+    Args:
+        cells: ``(N,) int`` the cell of each item.
+        priority: ``(N,)`` higher = taken first within a level.
+        filled: ``(cells,) int`` items each cell holds already.
+        budget: most items taken.
+
+    Returns:
+        ``(M,) intp`` indices into the items, in the order taken.
+    """
+    if len(cells) == 0 or budget <= 0:
+        return np.zeros(0, np.intp)
+    order = np.lexsort((-priority, cells))  # by cell, highest priority first within a cell
+    sorted_cells = cells[order]
+    starts = np.searchsorted(sorted_cells, sorted_cells, side="left")
+    level = filled[sorted_cells] + (np.arange(len(order)) - starts)
+    return order[np.lexsort((-priority[order], level))][:budget]
 
 
 def _bucket(points: np.ndarray, responses: np.ndarray, shape: tuple[int, int], config: FeatureConfig,
-            quota: np.ndarray) -> np.ndarray:
-    """Indices of the strongest ``quota[cell]`` points of every cell, strongest first overall."""
-    if len(points) == 0:
-        return np.zeros(0, np.intp)
-    cells = _cells(points, shape, config)
-    order = np.lexsort((-responses, cells))  # by cell, strongest first within a cell
-    sorted_cells = cells[order]
-    starts = np.searchsorted(sorted_cells, sorted_cells, side="left")
-    rank = np.arange(len(order)) - starts
-    kept = order[rank < quota[sorted_cells]]
-    return kept[np.argsort(-responses[kept], kind="stable")][:config.max_features]
+            filled: np.ndarray, budget: int) -> np.ndarray:
+    """Indices of at most ``budget`` points, the emptiest cells filled first, strongest first overall."""
+    kept = fill_cells_evenly(cell_of(points, shape, config), responses, filled, min(budget, config.max_features))
+    return kept[np.argsort(-responses[kept], kind="stable")]
 
 
 def _far_from(points: np.ndarray, occupied: np.ndarray, distance: float) -> np.ndarray:

@@ -24,6 +24,9 @@ from caustic_ros.errors import ConfigError, ImageEncodingError
 
 #: The normalised image is scaled so that a pixel at its local mean reads this grey level.
 NORMALISED_MEAN_LEVEL = 110.0
+#: Local means are taken as at least this many grey levels: black borders and deep shadow
+#: would otherwise turn sensor noise into texture.
+MIN_LOCAL_MEAN = 8.0
 #: Blurs this wide are as well computed on a smaller image: below this ratio of sigma to
 #: pixel size the image is first shrunk by 2 per octave.
 _SHRINK_SIGMA_PX = 4.0
@@ -160,6 +163,24 @@ def locally_normalised(grey: np.ndarray, clean: np.ndarray | None, sigma_px: flo
     Raises:
         ConfigError: ``sigma_px`` is not positive.
     """
+    return local_normalisation(grey, clean, sigma_px)[0]
+
+
+def local_normalisation(grey: np.ndarray, clean: np.ndarray | None,
+                        sigma_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`locally_normalised` and the local mean it divided by.
+
+    Args:
+        grey, clean, sigma_px: as :func:`locally_normalised`.
+
+    Returns:
+        ``(H, W) uint8`` the normalised image and ``(H, W) float32`` the local mean in grey
+        levels (at least :data:`MIN_LOCAL_MEAN`): a grey level of the normalised image is
+        ``NORMALISED_MEAN_LEVEL / mean`` of the input's, noise included.
+
+    Raises:
+        ConfigError: ``sigma_px`` is not positive.
+    """
     if not sigma_px > 0:
         msg = f"local normalisation sigma must be > 0 px, got {sigma_px}"
         raise ConfigError(msg)
@@ -168,8 +189,28 @@ def locally_normalised(grey: np.ndarray, clean: np.ndarray | None, sigma_px: flo
     # The floor keeps black borders and deep shadow from turning sensor noise into texture.
     # Dividing straight into uint8 rounds and saturates as convertScaleAbs would (the ratio
     # is never negative), without a float32 quotient in between.
-    np.maximum(mean, np.float32(8.0), out=mean)
-    return cv2.divide(values, mean, scale=NORMALISED_MEAN_LEVEL, dtype=cv2.CV_8U)
+    np.maximum(mean, np.float32(MIN_LOCAL_MEAN), out=mean)
+    return cv2.divide(values, mean, scale=NORMALISED_MEAN_LEVEL, dtype=cv2.CV_8U), mean
+
+
+def sensor_noise_std(brightness: np.ndarray, mid_grey_std: float) -> np.ndarray:
+    """Temporal noise of an 8-bit camera at each brightness, in grey levels.
+
+    A Poisson-Gaussian model (EMVA 1288): a read-noise floor plus shot noise whose variance
+    grows with the signal. The read noise is taken as half the noise at mid-grey, so that
+    dark pixels are quieter than bright ones as on real sensors; the quantisation of the
+    8-bit output (1/12 of a level squared) is added.
+
+    Args:
+        brightness: grey levels (any shape), 0..255.
+        mid_grey_std: noise standard deviation at grey level 128.
+
+    Returns:
+        ``float32`` standard deviations, the shape of ``brightness``.
+    """
+    level = np.clip(np.asarray(brightness, np.float32), 0.0, 255.0)
+    variance = np.float32(mid_grey_std) ** 2 * (np.float32(0.25) + np.float32(0.75 / 128.0) * level)
+    return np.sqrt(variance + np.float32(1.0 / 12.0))
 
 
 def _blur(plane: np.ndarray, sigma_px: float) -> np.ndarray:

@@ -14,9 +14,11 @@ from caustic_ros.core.features import (
     FeatureConfig,
     detect_features,
     detect_prepared,
+    fill_cells_evenly,
     match_descriptors,
     match_inliers,
     prepare_image,
+    shi_tomasi_corners,
     support_radii,
     track_points_lk,
     tracks_return,
@@ -67,20 +69,75 @@ def test_no_feature_has_a_caustic_within_its_margin(detector: str) -> None:
     assert np.any(unmasked_gaps <= support_radii(unmasked.sizes, config))
 
 
-def test_bucketing_caps_every_cell_and_spreads_features() -> None:
+def _cell_counts(points: np.ndarray, columns: int = 8, rows: int = 6) -> np.ndarray:
+    column = np.clip((points[:, 0] * columns / WIDTH).astype(int), 0, columns - 1)
+    row = np.clip((points[:, 1] * rows / HEIGHT).astype(int), 0, rows - 1)
+    return np.bincount(row * columns + column, minlength=columns * rows)
+
+
+def _weak_seabed_with_a_board(seed: int = 0) -> np.ndarray:
+    """Fine low-contrast texture (about 4 grey levels) with one black-and-white checkerboard,
+    a flat patch of silt in the top right cell, sensor noise and JPEG, as a camera gives it."""
+    texture = _view(_texture(), 40, 40).astype(np.float32)
+    image = 100.0 + 0.5 * (texture - cv2.GaussianBlur(texture, (0, 0), 6))
+    y, x = np.mgrid[0:HEIGHT, 0:WIDTH]
+    board = (x >= 130) & (x < 190) & (y >= 90) & (y < 138)
+    image[board] = np.where(((x[board] - 130) // 6 + (y[board] - 90) // 6) % 2 == 0, 235.0, 20.0)
+    image[:40, 280:] = 100.0
+    image += 2.0 * np.random.default_rng(seed).standard_normal(image.shape)
+    grey = np.clip(image, 0, 255).astype(np.uint8)
+    return cv2.imdecode(cv2.imencode(".jpg", grey, [cv2.IMWRITE_JPEG_QUALITY, 90])[1], cv2.IMREAD_GRAYSCALE)
+
+
+def test_one_strong_object_does_not_take_the_budget_and_a_flat_cell_stays_empty() -> None:
+    config = FeatureConfig()
+    for seed in range(3):
+        image = _weak_seabed_with_a_board(seed)
+        features = detect_features(image, None, config)
+        counts = _cell_counts(features.points)
+        assert 200 <= len(features) <= config.max_features
+        # Every cell of texture gets its share before the board's cells take more.
+        assert np.count_nonzero(counts) >= 46, counts.reshape(6, 8)
+        assert counts[7] <= 1  # the flat silt: noise only
+        # A threshold relative to the whole image's strongest corner leaves the sand empty.
+        whole_image = shi_tomasi_corners(prepare_image(image, None, config).grey, None, max_corners=1000,
+                                         quality_level=config.quality_level, min_distance_px=config.min_distance_px,
+                                         block_size=3)
+        assert np.count_nonzero(_cell_counts(whole_image)) <= 12
+
+
+def test_the_noise_floor_keeps_a_frame_of_noise_nearly_empty() -> None:
+    noise = np.random.default_rng(7).standard_normal((HEIGHT, WIDTH))
+    grey = np.clip(128.0 + 2.0 * noise, 0, 255).astype(np.uint8)  # the default model's noise at mid-grey
+    assert len(detect_features(grey)) <= 3
+    # Without the floor every cell fills with noise corners.
+    assert len(detect_features(grey, None, FeatureConfig(noise_std_grey=0.0))) == FeatureConfig().max_features
+    # The floor follows the camera: a noisier one is declared, texture of that level is noise.
+    texture = _view(_texture(), 0, 0)
+    assert len(detect_features(texture)) == FeatureConfig().max_features
+    assert len(detect_features(texture, None, FeatureConfig(noise_std_grey=40.0))) < 50
+
+
+def test_bucketing_fills_the_emptiest_cells_first() -> None:
+    cells = np.array([0, 0, 0, 0, 1, 2, 2])
+    priority = np.array([4.0, 3.0, 2.0, 1.0, 9.0, 5.0, 6.0])
+    taken = fill_cells_evenly(cells, priority, np.zeros(3, np.int64), 5)
+    # One per cell (strongest first within a level), then the second of each cell.
+    assert taken.tolist() == [4, 6, 0, 5, 1]
+    # A cell holding two already waits until the others have as many.
+    assert fill_cells_evenly(cells, priority, np.array([2, 0, 0]), 3).tolist() == [4, 6, 5]
+    assert len(fill_cells_evenly(cells, priority, np.zeros(3, np.int64), 0)) == 0
+
+
+@pytest.mark.parametrize("detector", ["brisk", "orb", "sift", "akaze", "shi_tomasi"])
+def test_max_features_caps_every_detector(detector: str) -> None:
     image = _view(_texture(), 10, 10)
-    # A flat left half: without buckets the contrasty right half takes everything.
-    image[:, : WIDTH // 2] = image[:, : WIDTH // 2] // 2 + 60
-    config = FeatureConfig(detector="shi_tomasi", normalise=False, max_features=96, grid_cols=4, grid_rows=3)
+    config = FeatureConfig(detector=detector, max_features=100, normalise=detector == "shi_tomasi")
     features = detect_features(image, None, config)
-    columns = (features.points[:, 0] * 4 / WIDTH).astype(int)
-    rows = (features.points[:, 1] * 3 / HEIGHT).astype(int)
-    counts = np.bincount(rows * 4 + columns, minlength=12)
-    assert counts.max() <= config.per_cell == 8
-    assert np.count_nonzero(counts) >= 10
-    assert np.count_nonzero(columns < 2) >= 24
-    strongest = detect_features(image, None, dataclasses.replace(config, grid_cols=1, grid_rows=1))
-    assert np.count_nonzero(strongest.points[:, 0] < WIDTH // 2) < np.count_nonzero(columns < 2)
+    assert 50 <= len(features) <= 100
+    kept = np.zeros((60, 2), np.float32) + np.linspace(20, 300, 60)[:, None]
+    new = detect_prepared(prepare_image(image, None, config), config, occupied=kept)
+    assert len(new) <= 40
 
 
 def test_cross_check_drops_asymmetric_matches() -> None:
@@ -133,6 +190,30 @@ def test_descriptor_tracking_keeps_ids_too() -> None:
     old = second.ages > 0
     assert old.sum() > 0.5 * len(first)
     np.testing.assert_allclose(np.median(second.velocities[old], axis=0), [-40.0, 0.0], atol=1.0)
+
+
+def test_tracked_and_new_features_never_exceed_max_features() -> None:
+    texture = _texture()
+    tracker = FeatureTracker(FeatureConfig(max_features=100))
+    for frame in range(6):
+        features = tracker.track(_view(texture, 100 + 2 * frame, 100 + frame), None, 0.1 * frame)
+        assert len(features) <= 100
+        assert len(np.unique(features.ids)) == len(features)
+    assert (features.ages > 0).sum() > 60
+
+
+def test_a_tracker_over_its_cap_keeps_the_longest_lived_tracks_of_every_cell() -> None:
+    texture = _texture()
+    tracker = FeatureTracker(FeatureConfig(max_features=200))
+    tracker.track(_view(texture, 100, 100), None, 0.0)
+    second = tracker.track(_view(texture, 101, 100), None, 0.1)
+    oldest = set(second.ids[second.ages == 1].tolist())
+    # A smaller cap from here on: the tracks alone exceed it.
+    tracker.config = dataclasses.replace(tracker.config, max_features=48)
+    third = tracker.track(_view(texture, 102, 100), None, 0.2)
+    assert len(third) == 48
+    assert np.all(third.ages == 2) and set(third.ids.tolist()) <= oldest
+    assert np.count_nonzero(_cell_counts(third.points)) >= 40  # one per cell, not the strongest cell's
 
 
 def test_tracker_drops_features_a_caustic_sweeps_over() -> None:
@@ -233,7 +314,7 @@ def test_stereo_disparities_agree_with_rendered_depth() -> None:
     features = detect_features(left.image, None, config)
     stereo = stereo_correspondences(left.image, right.image, features, calibration, config=config)
     matched = stereo.matched
-    assert matched.sum() > 0.6 * len(features)
+    assert matched.sum() > 0.8 * len(features)
     u, v = np.rint(features.points[matched]).astype(int).T
     expected = camera.fx * rig.baseline_m / left.depth[v, u]
     error = np.abs(stereo.disparities[matched] - expected)
@@ -242,6 +323,85 @@ def test_stereo_disparities_agree_with_rendered_depth() -> None:
     assert np.isnan(stereo.right_points[~matched]).all()
     with pytest.raises(GeometryError, match="do not fit"):
         stereo_correspondences(left.image, right.image[:-2], features, calibration)
+
+
+@lru_cache(maxsize=1)
+def _close_stereo_pair():
+    """A distorted rig with a long baseline: disparities of about 70 px at 320x240, what a
+    12 cm rig sees at 0.5 m altitude at 640x480."""
+    from caustic_ros.core.camera_model import StereoCalibration
+    from caustic_ros.synth.camera import PinholeCamera, StereoRig
+    from caustic_ros.synth.render import nominal_pose, render_frame
+    from caustic_ros.synth.scene import sample_scene_config
+
+    camera = PinholeCamera.from_fov(WIDTH, HEIGHT, distortion=(-0.05, 0.01, 0.0, 0.0, 0.0))
+    rig = StereoRig(camera, camera, baseline_m=0.2)
+    config = sample_scene_config("pebbles", np.random.default_rng(4))
+    pose = nominal_pose(config)
+    left = render_frame(config, time_s=0.0, camera=camera, pose=pose, calm_surface=True, jpeg_quality=90)
+    right = render_frame(config, time_s=0.0, camera=camera, pose=rig.right_pose(pose), seed=1, calm_surface=True,
+                         jpeg_quality=90)
+    calibration = StereoCalibration.create(camera.to_camera_model(frame_id="left"),
+                                           camera.to_camera_model(frame_id="right", tx_m=rig.baseline_m))
+    return calibration, rig, left, right
+
+
+def _true_disparities(calibration, baseline_m: float, depth: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The rectified disparity of each left pixel from the rendered depth (an unrotated rig)."""
+    z = cv2.remap(depth, points[:, 0].reshape(-1, 1), points[:, 1].reshape(-1, 1), cv2.INTER_LINEAR).ravel()
+    return calibration.rectified_K[0, 0] * baseline_m / z
+
+
+def test_stereo_matches_reach_the_disparities_of_a_close_survey() -> None:
+    calibration, rig, left, right = _close_stereo_pair()
+    config = FeatureConfig()
+    assert config.max_disparity_for(WIDTH) == 80.0
+    features = detect_features(left.image, None, config)
+    true = _true_disparities(calibration, rig.baseline_m, left.depth, features.points)
+    assert np.median(true) > 60
+    stereo = stereo_correspondences(left.image, right.image, features, calibration, config=config)
+    matched = stereo.matched
+    # Features whose seabed point the right camera sees at all (not beyond its left edge).
+    visible = calibration.left.rectify_points(features.points.astype(np.float64))[:, 0] - true > 2
+    assert matched[visible].mean() > 0.8, matched[visible].mean()
+    error = np.abs(stereo.disparities[matched] - true[matched])
+    # Pebbles at this range change their disparity by ~1.5 px across a window: the truth at
+    # the feature's pixel is itself that uncertain. Gross errors (the wrong stone) are none.
+    assert np.median(error) < 0.3 and (error > 1.0).mean() < 0.1, (np.median(error), (error > 1.0).mean())
+    assert (error > 3.0).sum() == 0, np.sort(error)[-5:]
+    # Right points are raw (distorted) pixels: rectified again they give the disparity.
+    again = calibration.right.rectify_points(stereo.right_points[matched].astype(np.float64))
+    np.testing.assert_allclose(again, stereo.right_rectified[matched], atol=0.01)
+    # Lucas–Kanade from the left point alone does not get there.
+    from caustic_ros.core.features import track_points_lk
+
+    _, tracked = track_points_lk(cv2.cvtColor(left.image, cv2.COLOR_BGR2GRAY),
+                                 cv2.cvtColor(right.image, cv2.COLOR_BGR2GRAY), features.points, window_px=15,
+                                 levels=3, fb_max_px=1.0)
+    assert tracked[visible].mean() < matched[visible].mean() - 0.2
+
+
+def test_stereo_matches_start_from_given_disparities_and_keep_clear_of_right_caustics() -> None:
+    calibration, rig, left, right = _close_stereo_pair()
+    config = FeatureConfig()
+    features = detect_features(left.image, None, config)
+    plain = stereo_correspondences(left.image, right.image, features, calibration, config=config)
+    priors = np.where(plain.matched, plain.disparities + 1.5, np.nan)
+    seeded = stereo_correspondences(left.image, right.image, features, calibration, config=config,
+                                    prior_disparities=priors)
+    both = plain.matched & seeded.matched
+    assert both.sum() > 0.95 * plain.matched.sum()
+    np.testing.assert_allclose(seeded.disparities[both], plain.disparities[both], atol=0.1)
+    with pytest.raises(GeometryError, match="prior disparities"):
+        stereo_correspondences(left.image, right.image, features, calibration, prior_disparities=priors[:-1])
+    # A caustic over the right image's left half: no right point keeps its support there.
+    right_mask = np.zeros((HEIGHT, WIDTH), np.uint8)
+    right_mask[:, : WIDTH // 2] = 255
+    masked = stereo_correspondences(left.image, right.image, features, calibration, right_mask=right_mask,
+                                    config=config)
+    clearance = support_radii(features.sizes, config)[0] - 2.0  # the masks' tolerance
+    assert masked.matched.sum() > 20
+    assert np.all(masked.right_points[masked.matched, 0] > WIDTH // 2 - 1 + clearance)  # last caustic column
 
 
 @lru_cache(maxsize=1)
