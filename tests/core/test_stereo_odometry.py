@@ -66,7 +66,8 @@ def _in_image(camera: PinholeCamera, uv: np.ndarray, points_camera: np.ndarray, 
 def seabed_sequence(*, seconds: float = 6.0, seed: int = 0, pixel_noise: float = 0.3, outlier_fraction: float = 0.15,
                     missing_stereo_fraction: float = 0.1, density_per_m2: float = 130.0,
                     trajectory: Trajectory | None = None,
-                    seen_from: dict[int, np.ndarray] | None = None) -> Sequence:
+                    seen_from: dict[int, np.ndarray] | None = None, walking_fraction: float = 0.0,
+                    walk_px_per_frame: tuple[float, float] = (0.0, 0.0)) -> Sequence:
     """A rig gliding 1.6 m over a seabed with 0.9 m of relief (depths about 1.1-2 m).
 
     Landmarks are random points of a rough surface; each visible landmark is picked up
@@ -75,7 +76,9 @@ def seabed_sequence(*, seconds: float = 6.0, seed: int = 0, pixel_noise: float =
     stereo match on the epipolar line (wrong depth), half a wrong track (the id now
     points at another seabed point). ``seen_from`` maps frame numbers to a camera motion
     ``(4, 4)`` the features of that frame are seen through (a glitch) while the ground
-    truth stays on the trajectory.
+    truth stays on the trajectory. ``walking_fraction`` of the landmarks are caustic
+    corners: seen in both images where the light pattern is, which slides over the seabed
+    by ``walk_px_per_frame`` every frame while the tracker keeps their ids.
     """
     rng = np.random.default_rng(seed)
     rig, calibration = _rig()
@@ -86,6 +89,7 @@ def seabed_sequence(*, seconds: float = 6.0, seed: int = 0, pixel_noise: float =
     y = rng.uniform(-1.7, 1.7, count)
     z = 0.25 * np.sin(1.3 * x + 0.4) * np.cos(1.1 * y) + rng.uniform(-0.2, 0.2, count) + 0.1 * np.sin(3.0 * y)
     landmarks = np.stack([x, y, z], axis=1)
+    walking = rng.random(count) < walking_fraction
     track_id = np.full(count, -1, np.int64)
     next_id = 0
     frames: list[StereoFrame] = []
@@ -113,11 +117,14 @@ def seabed_sequence(*, seconds: float = 6.0, seed: int = 0, pixel_noise: float =
         # A wrong track: the id now sits on another visible seabed point.
         points[wrong_track] = in_left[rng.choice(np.flatnonzero(visible), np.count_nonzero(wrong_track))]
         left = _project(camera, points) + rng.normal(0.0, pixel_noise, (observed.size, 2))
+        # A caustic corner moves with the light: the same slide in both images (it lies on the seabed).
+        slide = np.where(walking[observed, None], k * np.asarray(walk_px_per_frame), 0.0)
+        left += slide
         # A wrong stereo match lies on the epipolar line but at the wrong depth.
         right_points = points.copy()
         right_points[wrong_stereo] *= rng.uniform(0.6, 1.6, (np.count_nonzero(wrong_stereo), 1))
         right_points[:, 0] -= BASELINE_M
-        right = _project(camera, right_points) + rng.normal(0.0, pixel_noise, (observed.size, 2))
+        right = _project(camera, right_points) + rng.normal(0.0, pixel_noise, (observed.size, 2)) + slide
         missing = (rng.random(observed.size) < missing_stereo_fraction) | ~_in_image(camera, right, right_points)
         right[missing] = np.nan
         frames.append(StereoFrame(stamp, track_id[observed].copy(), left, right))
@@ -491,3 +498,20 @@ def test_degenerate_settings_are_checked() -> None:
         with pytest.raises(ConfigError) as error:
             StereoOdometryConfig(**values)  # type: ignore[arg-type]
         assert "\n" not in str(error.value)
+
+
+def test_a_hover_over_sliding_caustics_is_reported_as_a_hover() -> None:
+    # 0.7 m over the seabed, holding station with a 2 cm sway, a quarter of the features
+    # on caustic corners that slide 1.5 px a frame (the light pattern's drift).
+    hover = Trajectory(altitude_m=0.7, speed_mps=0.0, wobble_rad=0.03, heave_m=0.02, seed=8)
+    sequence = seabed_sequence(seconds=8.0, seed=8, trajectory=hover, density_per_m2=900.0,
+                               walking_fraction=0.25, walk_px_per_frame=(1.5, 0.5))
+    estimates = run_odometry(StereoOdometry(sequence.calibration), sequence.frames)
+    tracked = sum(e.state == "tracking" for e in estimates[1:])
+    assert tracked >= 0.95 * (len(estimates) - 1)
+    first = invert_transform(sequence.world_T_camera[0])
+    truth = np.array([(first @ pose)[:3, 3] for pose in sequence.world_T_camera])
+    estimated = np.array([e.pose[:3, 3] for e in estimates])
+    # Within millimetres of the swaying truth all along: no walk with the light.
+    assert np.linalg.norm(estimated - truth, axis=1).max() < 0.005
+    assert np.linalg.norm(estimated[-1] - estimated[0]) < 0.01 + np.linalg.norm(truth[-1] - truth[0])
