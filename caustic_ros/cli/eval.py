@@ -1,7 +1,8 @@
 """``caustic-ros eval``: segmentation quality on held-out synthetic scenes (paper Table 1 metrics,
 against the physical truth and the paper's label) and how well their caustic light flattens;
-``--features`` and ``--odometry``: the stereo stages on held-out synthetic stereo sequences;
-``--correction``: the keyframe corrector on held-out synthetic stereo sequences.
+``--features`` and ``--odometry``: the stereo stages on held-out synthetic stereo sequences
+(``--stress``: and on held-out stress conditions; ``--stereo-sweep``: stereo matching over
+altitude); ``--correction``: the keyframe corrector on held-out synthetic stereo sequences.
 
 Scenes are rendered from seeds of their own (``--seed``) in families the model was not
 trained on (read from the model's metadata, ``caustic_ros.train_families``), so the
@@ -24,7 +25,7 @@ from typing import TYPE_CHECKING
 
 from caustic_ros.cli.sizes import image_size
 from caustic_ros.evaluation.mask_evaluation import CROSS_FAMILY_SPLITS, EVAL_SEED_BASE, SplitTraining
-from caustic_ros.evaluation.stereo_evaluation import DEFAULT_SECONDS, DEFAULT_SEQUENCES
+from caustic_ros.evaluation.stereo_evaluation import DEFAULT_SECONDS, DEFAULT_SEQUENCES, DEFAULT_SWEEP_FRAMES
 
 #: Sequences per family of ``--video`` unless ``--sequences`` says otherwise.
 VIDEO_SEQUENCES = 4
@@ -67,6 +68,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--odometry", action="store_true",
                         help="the stereo odometry instead of the masks: ATE and RPE on moving sequences for the "
                              "caustic-free references, the caustic frames unmasked and with the model's masks")
+    parser.add_argument("--stress", nargs="?", const="all", default="", metavar="NAMES",
+                        help="with --features/--odometry: also the held-out stress conditions, each a row of its own "
+                             "beside the families with its worst sequence next to the mean: weak_seabed "
+                             "(low-contrast sand, silt or rock with one strong object), lawnmower (leg, turn, return "
+                             "leg at 0.5-1-1.5 m, roll and pitch up to 10 deg, speed +-50 %%), orbit (climbing "
+                             "1.5 -> 3 m), hover (0.7 m, 3 cm sway); all, or comma-separated names; --sequences "
+                             "sequences each")
+    parser.add_argument("--stress-seconds", type=float, default=None,
+                        help="with --stress: length of each stress sequence (default: weak_seabed 5, lawnmower 12, "
+                             "orbit 12, hover 8)")
+    parser.add_argument("--stereo-sweep", action="store_true",
+                        help="the stereo matching's altitude sweep: rendered pairs at 0.5, 0.75, 1, 1.5, 2 and 3 m "
+                             "through the mask and feature stages, per altitude the true median disparity, the "
+                             "share of left features matched in the right image (target >= 70 %%) and of matches "
+                             "> 1 px off the truth; alone or with --features/--odometry")
+    parser.add_argument("--sweep-frames", type=int, default=None,
+                        help="with --stereo-sweep: stereo pairs per altitude and family (default 5)")
     parser.add_argument("--feature-flatten", action="store_true",
                         help="with --features/--odometry: the features divide the light-field model's caustic gain "
                              "out instead of normalising by the local mean (the feature_flatten parameter)")
@@ -188,6 +206,15 @@ def run_cross_family(args: argparse.Namespace, width: int, height: int) -> int:
     return 0
 
 
+def _stress_names(text: str) -> tuple[str, ...]:
+    """``--stress`` as names: ``all`` for every stress condition (the evaluation checks them)."""
+    from caustic_ros.evaluation.stress_conditions import STRESS_NAMES
+
+    if text == "all":
+        return STRESS_NAMES
+    return tuple(name.strip() for name in text.split(",") if name.strip())
+
+
 def run_stereo(args: argparse.Namespace) -> int:
     from caustic_ros.evaluation.stereo_evaluation import StereoEvaluation, StereoEvaluationConfig
 
@@ -195,7 +222,9 @@ def run_stereo(args: argparse.Namespace) -> int:
         features=args.features, odometry=args.odometry, families=_families(args),
         sequences=DEFAULT_SEQUENCES if args.sequences is None else args.sequences,
         seconds=DEFAULT_SECONDS if args.seconds is None else args.seconds, size=args.size, seed=args.seed,
-        model_path=args.model, threads=args.threads, feature_flatten=args.feature_flatten))
+        model_path=args.model, threads=args.threads, feature_flatten=args.feature_flatten,
+        stress=_stress_names(args.stress), stress_seconds=args.stress_seconds, sweep=args.stereo_sweep,
+        sweep_frames=DEFAULT_SWEEP_FRAMES if args.sweep_frames is None else args.sweep_frames))
     _print_lines(evaluation.lines())
     result = evaluation.run(announce=lambda line: print(line, flush=True))
     _print_lines(result.lines())
@@ -234,7 +263,7 @@ def run(args: argparse.Namespace) -> int:
     from caustic_ros.evaluation.mask_evaluation import FrameEvaluation, FrameEvaluationConfig
 
     width, height = args.size
-    stereo = args.features or args.odometry
+    stereo = args.features or args.odometry or args.stereo_sweep
     if args.footage is not None:
         from caustic_ros.evaluation.footage_evaluation import FootageEvaluationConfig, evaluate_footage, write_examples
 

@@ -152,16 +152,18 @@ class FeatureQualityResult:
     """Feature quality per family and condition.
 
     Attributes:
-        rows: per family (then :data:`ALL_FAMILIES`) and condition.
+        rows: per family (then :data:`ALL_FAMILIES`, then each stress condition) and condition.
         image_size: ``(width, height)`` of the frames.
         sequences: labels of the sequences scored.
-        seconds: duration of each sequence.
+        seconds: duration of each family's sequence.
+        stress: the stress conditions among the rows' families, kept out of :data:`ALL_FAMILIES`.
     """
 
     rows: tuple[FeatureQualityRow, ...]
     image_size: tuple[int, int]
     sequences: tuple[str, ...]
     seconds: float
+    stress: tuple[str, ...] = ()
 
     def row(self, family: str, condition: str) -> FeatureQualityRow:
         """The row of one family (or :data:`ALL_FAMILIES`) and condition.
@@ -195,7 +197,8 @@ class FeatureQualityResult:
             verdict = "yes" if all(met.values()) else "NO: " + ", ".join(
                 {"caustic_share": "caustic", "epipolar_outlier_share": "epipolar",
                  "median_features_per_frame": "count"}[name] for name, ok in met.items() if not ok)
-            rows.append((row.family, row.condition, str(row.left.frames), _percent(row.caustic_share),
+            family = f"{row.family} (stress)" if row.family in self.stress else row.family
+            rows.append((family, row.condition, str(row.left.frames), _percent(row.caustic_share),
                          _percent(row.epipolar_outlier_share), _number(row.left.epipolar_error_median_px),
                          f"{row.median_features_per_frame:g}", _number(row.left.mean_track_length),
                          verdict if row.condition == DEFAULT else ""))
@@ -205,18 +208,24 @@ class FeatureQualityResult:
         """A heading, the table and the verdict."""
         width, height = self.image_size
         verdict = self.meets_targets
+        stressed = [row for row in self.rows if row.family in self.stress and row.condition == DEFAULT]
         lines = [f"feature quality: MaskStage -> FeatureStage, {len(self.sequences)} moving sequences of "
-                 f"{self.seconds:g} s at 10 Hz, {width}x{height}; shares over both cameras' published features, "
+                 f"{self.seconds:g} s at 10 Hz" + (" (the stress conditions' of their own lengths)" if stressed else "")
+                 + f", {width}x{height}; shares over both cameras' published features, "
                  f"counts and track lengths of the left camera's tracker; the caustic-free row's caustic share "
                  f"is against the caustic frame's true mask, what features placed without regard to caustics hit",
                  *format_table(self.table())]
         if verdict is not None:
             lines.append(f"targets (default, every family): {'met' if verdict else 'NOT met'}")
+        if stressed:
+            met = sum(row.meets_targets for row in stressed)
+            lines.append(f"targets (default, stress conditions): met on {met} of {len(stressed)}")
         return tuple(lines)
 
     def report(self) -> dict[str, Any]:
         """JSON-ready rows, targets and verdict."""
         return {"image_size": list(self.image_size), "sequences": list(self.sequences), "seconds": self.seconds,
+                "stress": list(self.stress),
                 "targets": {"max_caustic_share": MAX_CAUSTIC_SHARE,
                             "max_epipolar_outlier_share": MAX_EPIPOLAR_OUTLIER_SHARE,
                             "epipolar_threshold_px": EPIPOLAR_THRESHOLD_PX,
@@ -226,7 +235,8 @@ class FeatureQualityResult:
 
 class FeatureQualityCollector:
     """Takes each pair's features from :func:`~caustic_ros.evaluation.stage_runs.run_stages_on_sequence`
-    (as its ``on_features``) and pools them per family and condition."""
+    (as its ``on_features``) and pools them per family and condition; the families' sequences
+    also into :data:`ALL_FAMILIES`, a stress condition's into its own row only."""
 
     def __init__(self) -> None:
         self._scorers: dict[tuple[str, str, str], PooledFeatureScorer] = {}
@@ -236,21 +246,29 @@ class FeatureQualityCollector:
         self._left: CameraModel | None = None
         self._right: CameraModel | None = None
         self._family = ""
+        self._pooled = True
+        self._stress: list[str] = []
 
-    def start_sequence(self, label: str, family: str, left: CameraModel, right: CameraModel, seconds: float) -> None:
-        """The pairs that follow are of a new sequence of ``family``."""
+    def start_sequence(self, label: str, family: str, left: CameraModel, right: CameraModel, seconds: float, *,
+                       stress: bool = False) -> None:
+        """The pairs that follow are of a new sequence of ``family`` (or of the stress condition
+        of that name: ``stress``, kept out of :data:`ALL_FAMILIES`)."""
         self._sequences.append(label)
         self._family, self._left, self._right = family, left, right
         self._size = (left.width, left.height)
-        self._seconds = seconds
+        self._pooled = not stress
+        if stress:
+            self._stress.append(family)
+        else:
+            self._seconds = seconds
         for (scored_family, _, _), scorer in self._scorers.items():
-            if scored_family in (family, ALL_FAMILIES):
+            if scored_family == family or (scored_family == ALL_FAMILIES and self._pooled):
                 scorer.start_sequence()
 
     def __call__(self, condition: str, sample: StereoSample, features: StereoFeatureSet) -> None:
         """Score one processed pair's features."""
         matched = np.isfinite(features.right_uv[:, 0])
-        for family in (self._family, ALL_FAMILIES):
+        for family in (self._family, ALL_FAMILIES) if self._pooled else (self._family,):
             left = self._scorer(family, condition, "left")
             left.add(sample.stamp_s, features.left_uv, features.ids, sample.left)
             right = self._scorer(family, condition, "right")
@@ -267,17 +285,21 @@ class FeatureQualityCollector:
         return self._scorers[key]
 
     def result(self) -> FeatureQualityResult:
-        """Rows per family in the order first seen, then every family pooled; conditions in table order."""
-        families = list(dict.fromkeys(family for family, _, _ in self._scorers if family != ALL_FAMILIES))
+        """Rows per family in the order first seen, then every family pooled, then each stress
+        condition; conditions in table order."""
+        stress = list(dict.fromkeys(self._stress))
+        families = list(dict.fromkeys(family for family, _, _ in self._scorers
+                                      if family != ALL_FAMILIES and family not in stress))
         rows = []
-        for family in [*families, ALL_FAMILIES]:
+        for family in [*families, ALL_FAMILIES, *stress]:
             for condition in CONDITIONS:
                 if (family, condition, "left") in self._scorers:
                     rows.append(FeatureQualityRow(family=family, condition=condition,
                                                   left=self._scorers[(family, condition, "left")].result(),
                                                   right=self._scorers[(family, condition, "right")].result()))
         return FeatureQualityResult(rows=tuple(rows), image_size=self._size or (0, 0),
-                                    sequences=tuple(self._sequences), seconds=self._seconds)
+                                    sequences=tuple(self._sequences), seconds=self._seconds,
+                                    stress=tuple(stress))
 
 
 def _percent(share: float) -> str:

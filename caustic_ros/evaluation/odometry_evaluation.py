@@ -4,8 +4,10 @@ Every sequence runs through the real stages under three conditions
 (:mod:`caustic_ros.evaluation.stage_runs`): the caustic-free references, the caustic frames
 unmasked, and the default (the caustic frames with the mask stage's masks). The odometry's
 estimates of the left camera are compared with the true trajectory: the ATE after a rigid
-alignment without scale (stereo sees metric scale) and the RPE over 1 s (Sturm et al. 2012,
-:mod:`caustic_ros.evaluation.trajectory_metrics`).
+alignment without scale (stereo sees metric scale), the RPE over 1 s (Sturm et al. 2012,
+:mod:`caustic_ros.evaluation.trajectory_metrics`) and the RPE over 1 m of travel (evo's
+``--delta 1 --delta_unit m --all_pairs``), a drift per metre; a path shorter than 1 m (a
+hover) has none.
 
 Targets of the default condition, per sequence: an ATE RMSE of at most 2 % of the distance
 travelled, and where the unmasked condition fails that target, an ATE at least 2x smaller
@@ -24,7 +26,12 @@ from caustic_ros.errors import GeometryError
 from caustic_ros.evaluation.report import format_table
 from caustic_ros.evaluation.stage_runs import CONDITIONS, DEFAULT, UNMASKED, ConditionRun
 from caustic_ros.evaluation.stereo_sequences import ODOMETRY_MIN_SECONDS, StereoSequence
-from caustic_ros.evaluation.trajectory_metrics import TrajectoryEvaluation, evaluate_trajectory
+from caustic_ros.evaluation.trajectory_metrics import (
+    DistanceRelativePoseError,
+    TrajectoryEvaluation,
+    distance_relative_pose_error,
+    evaluate_trajectory,
+)
 
 #: The default condition's largest ATE RMSE, in % of the distance travelled.
 MAX_ATE_PERCENT = 2.0
@@ -47,6 +54,10 @@ class OdometryRow:
         reinitialised: maps restarted after a loss.
         evaluation: ATE and RPE, or None when they could not be computed.
         error: why not, else empty.
+        rpe_distance: the RPE over 1 m of travel, None without an evaluation or on a
+            path shorter than that.
+        group: the family or stress condition the sequence belongs to; empty for a family
+            of the default run.
     """
 
     sequence: str
@@ -57,6 +68,18 @@ class OdometryRow:
     reinitialised: int
     evaluation: TrajectoryEvaluation | None
     error: str = ""
+    rpe_distance: DistanceRelativePoseError | None = None
+    group: str = ""
+
+    @property
+    def tracked_share(self) -> float:
+        """Share of the processed pairs the odometry tracked against its map; NaN without pairs."""
+        return self.tracked / self.pairs if self.pairs else float("nan")
+
+    @property
+    def rpe_per_metre_percent(self) -> float:
+        """Translation RPE over 1 m of travel, in % of it; NaN where there is none."""
+        return self.rpe_distance.translation_percent if self.rpe_distance else float("nan")
 
     @property
     def ate_percent(self) -> float:
@@ -75,30 +98,43 @@ class OdometryRow:
 
     def report(self) -> dict[str, Any]:
         """JSON-ready figures."""
-        values: dict[str, Any] = {"sequence": self.sequence, "condition": self.condition, "pairs": self.pairs,
-                                  "tracked": self.tracked, "lost": self.lost, "reinitialised": self.reinitialised}
+        values: dict[str, Any] = {"sequence": self.sequence, "group": self.group, "condition": self.condition,
+                                  "pairs": self.pairs, "tracked": self.tracked, "lost": self.lost,
+                                  "reinitialised": self.reinitialised,
+                                  "tracked_share": _json_float(self.tracked_share)}
         if self.evaluation is None:
             return values | {"error": self.error}
-        ate, rpe = self.evaluation.ate, self.evaluation.rpe
+        ate, rpe, per_metre = self.evaluation.ate, self.evaluation.rpe, self.rpe_distance
         return values | {"paired_poses": ate.paired_poses, "path_length_m": ate.path_length_m,
                          "ate_rmse_m": ate.rmse_m, "ate_percent_of_distance": _json_float(ate.rmse_percent_of_distance),
                          "ate_max_m": ate.max_m, "rpe_delta_s": rpe.delta_s, "rpe_pairs": rpe.pairs,
                          "rpe_translation_rmse_m": rpe.translation_rmse_m,
                          "rpe_translation_percent": _json_float(rpe.translation_percent),
-                         "rpe_rotation_rmse_deg": rpe.rotation_rmse_deg}
+                         "rpe_rotation_rmse_deg": rpe.rotation_rmse_deg,
+                         "rpe_per_metre": None if per_metre is None else {
+                             "delta_m": per_metre.delta_m, "pairs": per_metre.pairs,
+                             "translation_rmse_m": per_metre.translation_rmse_m,
+                             "translation_percent": per_metre.translation_percent,
+                             "rotation_rmse_deg": per_metre.rotation_rmse_deg}}
 
 
-def odometry_row(sequence: StereoSequence, run: ConditionRun, *, label: str) -> OdometryRow:
+def odometry_row(sequence: StereoSequence, run: ConditionRun, *, label: str, group: str = "") -> OdometryRow:
     """ATE and RPE of one condition's run against the sequence's true left trajectory."""
     summary: Mapping[str, Any] = run.summaries.get("odometry", {})
     counts = {"pairs": run.pairs, "tracked": int(summary.get("tracked", 0)), "lost": int(summary.get("lost", 0)),
               "reinitialised": int(summary.get("reinitialised", 0))}
     try:
-        evaluation = evaluate_trajectory(run.trajectory(), sequence.left_trajectory(), name=run.condition,
-                                         delta_s=RPE_DELTA_S)
+        estimated, truth = run.trajectory(), sequence.left_trajectory()
+        evaluation = evaluate_trajectory(estimated, truth, name=run.condition, delta_s=RPE_DELTA_S)
     except GeometryError as exc:
-        return OdometryRow(sequence=label, condition=run.condition, evaluation=None, error=str(exc), **counts)
-    return OdometryRow(sequence=label, condition=run.condition, evaluation=evaluation, **counts)
+        return OdometryRow(sequence=label, condition=run.condition, evaluation=None, error=str(exc), group=group,
+                           **counts)
+    try:
+        per_metre: DistanceRelativePoseError | None = distance_relative_pose_error(estimated, truth)
+    except GeometryError:
+        per_metre = None
+    return OdometryRow(sequence=label, condition=run.condition, evaluation=evaluation, rpe_distance=per_metre,
+                       group=group, **counts)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,16 +220,26 @@ class OdometryEvaluationResult:
         verdicts = self.verdicts()
         return all(verdict.met for verdict in verdicts) if verdicts else None
 
-    def mean_ate_percent(self, condition: str) -> float:
-        """Mean ATE in % of the distance over the sequences of one condition (NaN if any is missing)."""
-        values = [row.ate_percent for row in self.rows if row.condition == condition]
+    def mean_ate_percent(self, condition: str, group: str = "") -> float:
+        """Mean ATE in % of the distance over one group's sequences (the families by default) of
+        one condition (NaN if any is missing)."""
+        values = [row.ate_percent for row in self.rows if row.condition == condition and row.group == group]
         return float(np.mean(values)) if values else float("nan")
+
+    def worst_ate(self, condition: str, group: str = "") -> tuple[str, float]:
+        """The sequence of one group (the families by default) and condition with the largest ATE
+        in % of the distance, and that ATE (inf where it could not be computed)."""
+        rows = [row for row in self.rows if row.condition == condition and row.group == group]
+        if not rows:
+            return "", float("nan")
+        worst = max(rows, key=lambda row: np.inf if row.evaluation is None else np.nan_to_num(row.ate_percent))
+        return worst.sequence, float(np.inf) if worst.evaluation is None else worst.ate_percent
 
     def table(self) -> tuple[tuple[str, ...], ...]:
         """Header (with the targets) and one row per sequence and condition, as strings."""
         verdicts = {verdict.sequence: verdict for verdict in self.verdicts()}
-        header = ("sequence", "condition", "tracked/lost", "poses", "path m", "ATE RMSE m",
-                  f"ATE % dist (<= {MAX_ATE_PERCENT:g})", f"RPE {RPE_DELTA_S:g}s m", "RPE %", "RPE deg",
+        header = ("sequence", "condition", "tracked/lost", "tracked %", "poses", "path m", "ATE RMSE m",
+                  f"ATE % dist (<= {MAX_ATE_PERCENT:g})", f"RPE {RPE_DELTA_S:g}s m", "RPE %", "RPE deg", "RPE/m %",
                   f"unmasked/default ATE (>= {MIN_GAIN_OVER_UNMASKED:g} where unmasked fails)", "targets met")
         rows: list[tuple[str, ...]] = [header]
         for row in self.rows:
@@ -205,26 +251,36 @@ class OdometryEvaluationResult:
                                                                        " (unmasked ok)")
                 met = "yes" if verdict.met else "NO"
             counts = f"{row.tracked}/{row.lost}"
+            tracked = _number(100 * row.tracked_share, 1)
             if evaluation is None:
-                rows.append((row.sequence, row.condition, counts, "-", "-", "-", "-", "-", "-", "-", gain,
-                             met or f"({row.error})"))
+                rows.append((row.sequence, row.condition, counts, tracked, "-", "-", "-", "-", "-", "-", "-", "-",
+                             gain, met or f"({row.error})"))
                 continue
             ate, rpe = evaluation.ate, evaluation.rpe
-            rows.append((row.sequence, row.condition, counts, f"{ate.paired_poses}/{evaluation.true_poses}",
+            rows.append((row.sequence, row.condition, counts, tracked, f"{ate.paired_poses}/{evaluation.true_poses}",
                          f"{ate.path_length_m:.3f}", f"{ate.rmse_m:.4f}", _number(ate.rmse_percent_of_distance, 2),
                          f"{rpe.translation_rmse_m:.4f}", _number(rpe.translation_percent, 2),
-                         f"{rpe.rotation_rmse_deg:.3f}", gain, met))
-        for condition in self.conditions:
-            rows.append(("mean", condition, "", "", "", "", _number(self.mean_ate_percent(condition), 2), "", "", "",
-                         "", ""))
+                         f"{rpe.rotation_rmse_deg:.3f}", _number(row.rpe_per_metre_percent, 2), gain, met))
+        families = any(row.group == "" for row in self.rows)
+        for condition in self.conditions if families else ():
+            rows.append(("mean (families)", condition, "", "", "", "", "", _number(self.mean_ate_percent(condition), 2),
+                         "", "", "", "", "", ""))
+        for condition in self.conditions if families else ():
+            sequence, ate_percent = self.worst_ate(condition)
+            worst = "failed" if np.isinf(ate_percent) else _number(ate_percent, 2)
+            rows.append((f"worst (families): {sequence}", condition, "", "", "", "", "", worst, "", "", "", "", "",
+                         ""))
         return tuple(rows)
 
     def lines(self) -> tuple[str, ...]:
         """A heading, the table and the verdict."""
         width, height = self.image_size
+        stress = len({row.sequence for row in self.rows if row.group})
         lines = [f"odometry: MaskStage -> FeatureStage -> OdometryStage (default parameters), "
-                 f"{len(self.sequences)} moving sequences of {self.seconds:g} s at 10 Hz, {width}x{height}; "
-                 f"ATE after rigid alignment without scale",
+                 f"{len(self.sequences) - stress} moving sequences of {self.seconds:g} s at 10 Hz"
+                 + (f" and {stress} of the stress conditions" if stress else "") + f", {width}x{height}; "
+                 f"ATE after rigid alignment without scale; RPE over {RPE_DELTA_S:g} s and over 1 m of travel "
+                 f"(RPE/m, evo's --delta 1 --delta_unit m --all_pairs; none on a path under 1.1 m)",
                  *format_table(self.table())]
         if self.seconds < ODOMETRY_MIN_SECONDS:
             lines.append(f"note: sequences under {ODOMETRY_MIN_SECONDS:g} s: drift has little time to show; the "
@@ -244,6 +300,8 @@ class OdometryEvaluationResult:
                 "rows": [row.report() for row in self.rows],
                 "mean_ate_percent": {condition: _json_float(self.mean_ate_percent(condition))
                                      for condition in self.conditions},
+                "worst_ate_percent": {condition: _worst_report(*self.worst_ate(condition))
+                                      for condition in self.conditions},
                 "verdicts": [{"sequence": v.sequence, "ate_percent": _json_float(v.ate_percent),
                               "unmasked_fails": v.unmasked_fails,
                               "gain_over_unmasked": _json_float(v.gain_over_unmasked), "ate_met": v.ate_met,
@@ -251,9 +309,13 @@ class OdometryEvaluationResult:
                 "met": self.meets_targets}
 
 
+def _worst_report(sequence: str, ate_percent: float) -> dict[str, Any]:
+    return {"sequence": sequence, "ate_percent": _json_float(ate_percent), "failed": bool(np.isinf(ate_percent))}
+
+
 def _number(value: float, decimals: int) -> str:
     return "-" if np.isnan(value) else f"{value:.{decimals}f}"
 
 
 def _json_float(value: float) -> float | None:
-    return None if np.isnan(value) else float(value)
+    return None if not np.isfinite(value) else float(value)

@@ -76,7 +76,8 @@ class ConditionRun:
 def sequence_rig(sequence: StereoSequence) -> CameraPair:
     """The rig a sequence's frames come from; each sequence gets namespaces of its own, so no
     history of one (a video model's temporal reference) reaches another."""
-    namespace = f"/eval/{sequence.family}_{sequence.seed}"
+    # Dives of one family and seed may differ by path and altitude.
+    namespace = f"/eval/{sequence.family}_{sequence.seed}_{sequence.path}_{round(100 * sequence.left_pose(0)[2, 3])}cm"
     return CameraPair.of(f"{namespace}/left", f"{namespace}/right")
 
 

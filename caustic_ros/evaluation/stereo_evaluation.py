@@ -14,7 +14,13 @@ shipped model), which no feature or odometry default was tuned on either
   (:mod:`caustic_ros.evaluation.odometry_evaluation`).
 
 The moving sequences are rendered once for both; every condition runs through its own
-stereo stages (:mod:`caustic_ros.evaluation.stage_runs`).
+stereo stages (:mod:`caustic_ros.evaluation.stage_runs`). With ``stress``, the held-out
+stress conditions of :mod:`caustic_ros.evaluation.stress_conditions` (a weak seabed with
+one strong object; lawnmower, orbit and hover paths with rotation and range) run too, each
+a row of its own beside the families. Every figure of every sequence, and per family and
+stress condition the mean next to the worst sequence, is in
+:mod:`caustic_ros.evaluation.sequence_figures`. ``sweep`` adds the stereo matching's
+altitude sweep (:mod:`caustic_ros.evaluation.stereo_sweep`).
 """
 
 from __future__ import annotations
@@ -31,7 +37,10 @@ if TYPE_CHECKING:
     from caustic_ros.evaluation.feature_quality import FeatureQualityResult
     from caustic_ros.evaluation.held_out_matching import HeldOutMatching
     from caustic_ros.evaluation.odometry_evaluation import OdometryEvaluationResult
-    from caustic_ros.evaluation.stereo_sequences import StereoSequence
+    from caustic_ros.evaluation.sequence_figures import SequenceFiguresResult
+    from caustic_ros.evaluation.stereo_sequences import StereoSample, StereoSequence
+    from caustic_ros.evaluation.stereo_sweep import StereoSweepResult
+    from caustic_ros.pipeline.feature_stage import StereoFeatureSet
 
 # The experiments' modules render and run the stages; they are imported where used, so that
 # the command line (which reads the defaults below) starts without them.
@@ -43,6 +52,8 @@ DEFAULT_SECONDS = 5.0
 DEFAULT_SIZE = (640, 480)
 #: Forward speed of the moving rig, as the synthetic dive bags fly.
 DEFAULT_SPEED_MPS = 0.2
+#: Stereo pairs per altitude and family of the altitude sweep.
+DEFAULT_SWEEP_FRAMES = 5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,6 +77,11 @@ class StereoEvaluationConfig:
         threads: onnxruntime threads of the mask stage.
         feature_flatten: the features divide a light-field model's caustic gain out instead of
             normalising by the local mean (``feature_flatten``); the model must predict gain.
+        stress: names of the stress conditions to run beside the families
+            (:data:`~caustic_ros.evaluation.stress_conditions.STRESS_NAMES`), each ``sequences`` times.
+        stress_seconds: duration of each stress sequence; None for each condition's own.
+        sweep: run the stereo matching's altitude sweep on the families.
+        sweep_frames: stereo pairs per altitude and family of the sweep.
     """
 
     features: bool = True
@@ -80,10 +96,27 @@ class StereoEvaluationConfig:
     model_path: str = ""
     threads: int = 2
     feature_flatten: bool = False
+    stress: tuple[str, ...] = ()
+    stress_seconds: float | None = None
+    sweep: bool = False
+    sweep_frames: int = DEFAULT_SWEEP_FRAMES
 
     def __post_init__(self) -> None:
-        if not (self.features or self.odometry):
-            msg = "nothing to evaluate: ask for features, odometry or both"
+        from caustic_ros.evaluation.stress_conditions import stress_condition
+
+        if not (self.features or self.odometry or self.sweep):
+            msg = "nothing to evaluate: ask for features, odometry, the stereo sweep or several"
+            raise ConfigError(msg)
+        for name in self.stress:
+            stress_condition(name)
+        if self.stress and not (self.features or self.odometry):
+            msg = "the stress conditions are sequences of the features and odometry: ask for either or both"
+            raise ConfigError(msg)
+        if self.stress_seconds is not None and not self.stress_seconds >= 1.0:
+            msg = f"stress sequences must last at least 1 s, got {self.stress_seconds} s"
+            raise ConfigError(msg)
+        if self.sweep_frames < 1:
+            msg = f"the stereo sweep needs at least 1 pair per altitude, got {self.sweep_frames}"
             raise ConfigError(msg)
         if self.sequences < 1:
             msg = f"need at least 1 sequence per family, got {self.sequences}"
@@ -123,6 +156,9 @@ class StereoEvaluationResult:
         feature_quality: the published features' quality (``features``), else None.
         odometry: the odometry's ATE and RPE (``odometry``), else None.
         seconds: wall time of the whole run.
+        sequence_figures: every moving sequence's figures, and per family and stress
+            condition their mean and worst (``features`` or ``odometry``), else None.
+        sweep: the stereo matching's altitude sweep (``sweep``), else None.
     """
 
     config: StereoEvaluationConfig
@@ -132,17 +168,21 @@ class StereoEvaluationResult:
     feature_quality: FeatureQualityResult | None
     odometry: OdometryEvaluationResult | None
     seconds: float
+    sequence_figures: SequenceFiguresResult | None = None
+    sweep: StereoSweepResult | None = None
 
     @property
     def verdicts(self) -> dict[str, bool | None]:
         """Each experiment's target verdict (None where it did not run or could not be judged)."""
         return {"matching": self.matching.meets_target if self.matching else None,
                 "feature_quality": self.feature_quality.meets_targets if self.feature_quality else None,
-                "odometry": self.odometry.meets_targets if self.odometry else None}
+                "odometry": self.odometry.meets_targets if self.odometry else None,
+                "stereo_sweep": self.sweep.meets_target if self.sweep else None}
 
     def lines(self) -> tuple[str, ...]:
         """Every experiment's table, a blank line between them, and the run's wall time."""
-        blocks = [block.lines() for block in (self.matching, self.feature_quality, self.odometry)
+        blocks = [block.lines() for block in (self.matching, self.feature_quality, self.odometry,
+                                              self.sequence_figures, self.sweep)
                   if block is not None]
         lines: list[str] = []
         for block in blocks:
@@ -156,10 +196,13 @@ class StereoEvaluationResult:
         return {"families": list(self.families), "trained_on": self.trained_on,
                 "config": {"sequences": config.sequences, "seconds": config.seconds, "size": list(config.size),
                            "seed": config.seed, "separations_s": list(config.matching_separations_s),
-                           "speed_mps": config.speed_mps, "rate_hz": 10.0},
+                           "speed_mps": config.speed_mps, "rate_hz": 10.0, "stress": list(config.stress),
+                           "stress_seconds": config.stress_seconds, "sweep_frames": config.sweep_frames},
                 "matching": self.matching.report() if self.matching else None,
                 "feature_quality": self.feature_quality.report() if self.feature_quality else None,
                 "odometry": self.odometry.report() if self.odometry else None,
+                "sequence_figures": self.sequence_figures.report() if self.sequence_figures else None,
+                "stereo_sweep": self.sweep.report() if self.sweep else None,
                 "verdicts": self.verdicts, "seconds": self.seconds}
 
 
@@ -190,11 +233,22 @@ class StereoEvaluation:
         """What is about to run."""
         config = self.config
         width, height = config.size
-        parts = [name for name, on in (("features", config.features), ("odometry", config.odometry)) if on]
-        return (f"model {self.model_name}; trained on: {self.trained_on}",
-                f"stereo evaluation ({', '.join(parts)}) on: {', '.join(self.families)}; {config.sequences} "
-                f"sequences per family, {config.seconds:g} s at 10 Hz, {width}x{height}, seeds from {config.seed}; "
-                f"features {'flatten the light field' if config.feature_flatten else 'normalise by the local mean'}",)
+        parts = [name for name, on in (("features", config.features), ("odometry", config.odometry),
+                                       ("stereo sweep", config.sweep)) if on]
+        lines = [f"model {self.model_name}; trained on: {self.trained_on}",
+                 f"stereo evaluation ({', '.join(parts)}) on: {', '.join(self.families)}; {config.sequences} "
+                 f"sequences per family, {config.seconds:g} s at 10 Hz, {width}x{height}, seeds from {config.seed}; "
+                 f"features {'flatten the light field' if config.feature_flatten else 'normalise by the local mean'}"]
+        if config.stress:
+            from caustic_ros.evaluation.stress_conditions import stress_condition
+
+            for name in config.stress:
+                condition = stress_condition(name)
+                seconds = condition.seconds if config.stress_seconds is None else config.stress_seconds
+                lines.append(f"stress condition {name}: {config.sequences} sequences of {seconds:g} s, "
+                             f"{condition.description}"
+                             + ("" if condition.family else f", over {', '.join(self.families)} in turn"))
+        return tuple(lines)
 
     def moving_sequences(self) -> list[StereoSequence]:
         """The moving sequences, family by family."""
@@ -213,6 +267,16 @@ class StereoEvaluation:
         return [stereo_sequence(family, seconds=seconds, seed=seed, size=config.size, static=True)
                 for family in self.families for seed in config.seeds()]
 
+    def stress_sequences(self) -> list[tuple[str, StereoSequence]]:
+        """The stress conditions' sequences with their condition's name, condition by condition."""
+        from caustic_ros.evaluation.stress_conditions import stress_condition, stress_sequences
+
+        config = self.config
+        return [(name, sequence) for name in config.stress
+                for sequence in stress_sequences(stress_condition(name), families=self.families,
+                                                 sequences=config.sequences, seed=config.seed, size=config.size,
+                                                 seconds=config.stress_seconds)]
+
     def run(self, announce: Callable[[str], None] | None = None) -> StereoEvaluationResult:
         """Render every sequence and run the experiments asked for.
 
@@ -223,7 +287,9 @@ class StereoEvaluation:
         from caustic_ros.evaluation.feature_quality import FeatureQualityCollector
         from caustic_ros.evaluation.held_out_matching import run_held_out_matching
         from caustic_ros.evaluation.odometry_evaluation import OdometryEvaluationResult, odometry_row
+        from caustic_ros.evaluation.sequence_figures import SequenceFigureCollector, sequence_figures_result
         from caustic_ros.evaluation.stage_runs import CONDITIONS, run_stages_on_sequence
+        from caustic_ros.evaluation.stereo_sweep import run_stereo_sweep
         from caustic_ros.pipeline.stage import MaskStage
         from caustic_ros.pipeline.stage_registry import DEFAULT_STAGES, stereo_stage_factory
 
@@ -231,38 +297,62 @@ class StereoEvaluation:
         say = announce or (lambda line: None)
         start = time.perf_counter()
         matching = None
+        mask_stage = MaskStage(self.processor)
+        features = FeatureConfig(flatten=config.feature_flatten)
+        sweep = None
+        if config.sweep:
+            sweep = run_stereo_sweep(self.families, mask_stage, frames=config.sweep_frames, seed=config.seed,
+                                     size=config.size, stage_factory=stereo_stage_factory(("masks", "features"),
+                                                                                          features=features),
+                                     announce=say)
+        if not (config.features or config.odometry):
+            return StereoEvaluationResult(config=config, families=self.families, trained_on=self.trained_on,
+                                          matching=None, feature_quality=None, odometry=None,
+                                          seconds=time.perf_counter() - start, sweep=sweep)
         if config.features:
             statics = self.static_sequences()
-            features = FeatureConfig(flatten=config.feature_flatten)
             matching = run_held_out_matching(statics, lambda image: self.processor.process(image).caustic_mask,
                                              separations_s=config.matching_separations_s, features=features,
                                              gain=lambda image: self.processor.process(image).gain)
             say(f"Fig. 2.7 experiment on {len(statics)} static sequences: {time.perf_counter() - start:.0f} s")
         stages = DEFAULT_STAGES if config.odometry else ("masks", "features")
-        factory = stereo_stage_factory(stages, features=FeatureConfig(flatten=config.feature_flatten))
+        factory = stereo_stage_factory(stages, features=features)
         collector = FeatureQualityCollector() if config.features else None
-        mask_stage = MaskStage(self.processor)
-        odometry_rows = []
-        for sequence in self.moving_sequences():
-            began = time.perf_counter()
-            label = f"{sequence.family}/{sequence.seed}"
+        per_sequence = SequenceFigureCollector()
+
+        def on_features(condition: str, sample: StereoSample, value: StereoFeatureSet) -> None:
             if collector is not None:
-                collector.start_sequence(label, sequence.family, sequence.left_camera, sequence.right_camera,
-                                         sequence.duration_s)
+                collector(condition, sample, value)
+            per_sequence(condition, sample, value)
+
+        odometry_rows = []
+        moving: list[tuple[str, StereoSequence]] = [("", sequence) for sequence in self.moving_sequences()]
+        for stress, sequence in moving + self.stress_sequences():
+            began = time.perf_counter()
+            group = stress or sequence.family
+            label = (f"{sequence.family}/{sequence.seed}" if stress in ("", sequence.family)
+                     else f"{stress}:{sequence.family}/{sequence.seed}")
+            if collector is not None:
+                collector.start_sequence(label, group, sequence.left_camera, sequence.right_camera,
+                                         sequence.duration_s, stress=bool(stress))
+            per_sequence.start_sequence(label, group, sequence.left_camera, sequence.right_camera)
             runs = run_stages_on_sequence(sequence, mask_stage=mask_stage, conditions=CONDITIONS,
-                                          stage_factory=factory, on_features=collector)
+                                          stage_factory=factory, on_features=on_features)
             if config.odometry:
-                odometry_rows.extend(odometry_row(sequence, runs[condition], label=label) for condition in CONDITIONS)
+                odometry_rows.extend(odometry_row(sequence, runs[condition], label=label, group=stress)
+                                     for condition in CONDITIONS)
             failed = sum(run.failed for run in runs.values())
             say(f"{label}: {len(sequence)} stereo frames through {', '.join(stages)} under "
                 f"{', '.join(CONDITIONS)}: {time.perf_counter() - began:.0f} s"
                 + (f" ({failed} pairs refused)" if failed else ""))
         odometry = (OdometryEvaluationResult(rows=tuple(odometry_rows), seconds=config.seconds, image_size=config.size)
                     if config.odometry else None)
+        figures = sequence_figures_result(per_sequence.figures(odometry_rows), stress_groups=config.stress)
         return StereoEvaluationResult(config=config, families=self.families, trained_on=self.trained_on,
                                       matching=matching,
                                       feature_quality=collector.result() if collector is not None else None,
-                                      odometry=odometry, seconds=time.perf_counter() - start)
+                                      odometry=odometry, seconds=time.perf_counter() - start,
+                                      sequence_figures=figures, sweep=sweep)
 
 
 def evaluate_stereo(config: StereoEvaluationConfig, *,

@@ -7,7 +7,10 @@ W. Burgard, D. Cremers, "A Benchmark for the Evaluation of RGB-D SLAM Systems", 
 - absolute trajectory error (ATE): the estimated positions, rigidly aligned to the true
   ones, minus the true ones; a global measure of consistency;
 - relative pose error (RPE): the error of the motion over a fixed time ``delta``; a local
-  measure of drift, in translation and rotation.
+  measure of drift, in translation and rotation. :func:`distance_relative_pose_error`
+  takes it over a fixed distance of travel instead (evo's ``--delta 1 --delta_unit m
+  --all_pairs``, M. Grupp, https://github.com/MichaelGrupp/evo), a drift per metre that
+  does not depend on how fast the vehicle flew.
 
 The alignment is Umeyama's least-squares one (S. Umeyama, "Least-squares estimation of
 transformation parameters between two point patterns", IEEE TPAMI 13(4), 1991) with the
@@ -314,6 +317,79 @@ def relative_pose_error(estimated: StampedPoses, truth: StampedPoses, *, delta_s
         translation_rmse_m=float(np.sqrt(np.mean(translations**2))), translation_mean_m=float(translations.mean()),
         rotation_rmse_deg=float(np.sqrt(np.mean(rotations**2))), rotation_mean_deg=float(rotations.mean()),
         true_motion_mean_m=float(np.mean(true_motions)))
+
+
+#: Distance of travel the per-metre RPE is taken over, and evo's default relative tolerance of it.
+RPE_DISTANCE_M = 1.0
+RPE_DISTANCE_TOLERANCE = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class DistanceRelativePoseError:
+    """RPE over a fixed distance of true travel (evo's ``delta_unit`` metres, all pairs).
+
+    Attributes:
+        delta_m: the distance of travel the motion is compared over.
+        pairs: how many pose pairs that far apart (within the tolerance) were compared.
+        translation_rmse_m: RMS of the translation errors of the relative motions.
+        rotation_rmse_deg: RMS of the rotation angles of the relative motion errors.
+    """
+
+    delta_m: float
+    pairs: int
+    translation_rmse_m: float
+    rotation_rmse_deg: float
+
+    @property
+    def translation_percent(self) -> float:
+        """Translation RMSE per distance travelled, in %."""
+        return 100.0 * self.translation_rmse_m / self.delta_m
+
+
+def distance_relative_pose_error(estimated: StampedPoses, truth: StampedPoses, *, delta_m: float = RPE_DISTANCE_M,
+                                 relative_tolerance: float = RPE_DISTANCE_TOLERANCE,
+                                 max_difference_s: float = DEFAULT_MAX_STAMP_DIFFERENCE_S
+                                 ) -> DistanceRelativePoseError:
+    """RPE of ``estimated`` over ``delta_m`` of travel along the true path, as evo takes it.
+
+    For every paired pose ``i``, the later paired pose ``j`` whose distance along the true
+    path from ``i`` is nearest to ``delta_m`` is compared, if that distance is within
+    ``relative_tolerance * delta_m`` of it (evo's ``filter_pairs_by_path`` with
+    ``all_pairs``); the error is ``E = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j)`` as in
+    :func:`relative_pose_error`.
+
+    Raises:
+        ConfigError: a non-positive distance or a negative tolerance.
+        GeometryError: no pair of poses that far apart (a path shorter than ``delta_m``).
+    """
+    if not (np.isfinite(delta_m) and delta_m > 0.0 and relative_tolerance >= 0.0):
+        msg = f"the per-distance RPE needs a distance > 0 m and a tolerance >= 0, got {delta_m}, {relative_tolerance}"
+        raise ConfigError(msg)
+    estimated_index, true_index = associate(estimated, truth, max_difference_s=max_difference_s)
+    positions = truth.positions[true_index]  # (K, 3)
+    travelled = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(positions, axis=0), axis=1))])  # (K,)
+    tolerance = relative_tolerance * delta_m
+    translation_errors: list[float] = []
+    rotation_errors: list[float] = []
+    for first in range(travelled.size - 1):
+        ahead = travelled[first + 1:] - travelled[first]
+        second = first + 1 + int(np.argmin(np.abs(ahead - delta_m)))
+        if abs(travelled[second] - travelled[first] - delta_m) > tolerance:
+            continue
+        true_motion = np.linalg.inv(truth.poses[true_index[first]]) @ truth.poses[true_index[second]]
+        estimated_motion = np.linalg.inv(estimated.poses[estimated_index[first]]) @ estimated.poses[
+            estimated_index[second]]
+        error = np.linalg.inv(true_motion) @ estimated_motion
+        translation_errors.append(float(np.linalg.norm(error[:3, 3])))
+        rotation_errors.append(float(rotation_angle_deg(error[:3, :3])))
+    if not translation_errors:
+        msg = (f"no two paired poses lie {delta_m:g} m of travel apart (within {tolerance:g} m): the true path is "
+               f"{float(travelled[-1]) if travelled.size else 0.0:.2f} m")
+        raise GeometryError(msg)
+    translations, rotations = np.array(translation_errors), np.array(rotation_errors)
+    return DistanceRelativePoseError(delta_m=float(delta_m), pairs=int(translations.size),
+                                     translation_rmse_m=float(np.sqrt(np.mean(translations**2))),
+                                     rotation_rmse_deg=float(np.sqrt(np.mean(rotations**2))))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

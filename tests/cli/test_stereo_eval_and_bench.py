@@ -17,7 +17,8 @@ def test_eval_features_and_odometry_writes_every_experiment(cli, tmp_path):
     report = json.loads(report_path.read_text())
     assert report["families"] == ["seagrass", "boulders"]  # the shipped model's held-out families
     assert set(report) >= {"matching", "feature_quality", "odometry", "verdicts", "config"}
-    assert set(report["verdicts"]) == {"matching", "feature_quality", "odometry"}
+    assert set(report["verdicts"]) == {"matching", "feature_quality", "odometry", "stereo_sweep"}
+    assert report["verdicts"]["stereo_sweep"] is None and report["stereo_sweep"] is None  # not asked for
     assert report["matching"]["separations_s"] == [0.5, 1.0]
     assert report["matching"]["target"]["judged_on"] == "correct inliers"
     assert {row["condition"] for row in report["odometry"]["rows"]} == {"caustic-free", "unmasked", "default"}
@@ -55,3 +56,43 @@ def test_bench_no_stages_skips_the_stereo_stages(cli, brightness_model, tmp_path
     assert result.returncode == 0, result.stderr
     assert "stereo_stages" not in json.loads(report_path.read_text())
     assert "stereo stages" not in result.stdout
+
+
+def test_eval_prints_the_stress_rows_with_the_worst_sequence_next_to_the_mean(cli, tmp_path):
+    report_path = tmp_path / "stress.json"
+    result = cli("eval", "--odometry", "--features", "--families", "boulders", "--size", "160x120", "--seconds", "1",
+                 "--sequences", "2", "--stress", "weak_seabed,hover", "--stress-seconds", "1.2", "--json",
+                 str(report_path))
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    table = out[out.index("front end per sequence (default)"):].splitlines()
+    header = table[1]
+    assert "features/frame min" in header and "8x6 cells occupied min" in header and "RPE/m %" in header
+    rows = {line.split()[0]: line for line in table[3:6]}
+    assert set(rows) == {"boulders", "weak_seabed", "hover"}
+    assert "(stress)" in rows["weak_seabed"] and "(stress)" in rows["hover"]
+    assert all(" / " in cell for cell in rows["hover"].split("  ") if "%" in cell)  # mean / worst
+    assert "weak_seabed (stress)" in out and "hover:boulders/" in out  # feature quality and odometry rows
+    report = json.loads(report_path.read_text())
+    figures = report["sequence_figures"]
+    sequences = {(row["sequence"], row["condition"]) for row in figures["sequences"]}
+    assert len(sequences) == 6 * 3  # two sequences each of boulders, weak_seabed and hover, three conditions
+    hover = next(s for s in figures["summaries"] if s["group"] == "hover" and s["condition"] == "default")
+    assert hover["stress"] and len(hover["sequences"]) == 2
+    ate = hover["figures"]["ate_percent"]
+    assert ate["worst_sequence"] in hover["sequences"]
+    assert report["feature_quality"]["stress"] == ["weak_seabed", "hover"]
+    assert {row["group"] for row in report["odometry"]["rows"]} == {"", "weak_seabed", "hover"}
+
+
+def test_eval_stereo_sweep_alone_prints_each_altitude(cli, tmp_path):
+    report_path = tmp_path / "sweep.json"
+    result = cli("eval", "--stereo-sweep", "--families", "seagrass", "--size", "320x240", "--sweep-frames", "1",
+                 "--json", str(report_path))
+    assert result.returncode == 0, result.stderr
+    report = json.loads(report_path.read_text())
+    assert [row["altitude_m"] for row in report["stereo_sweep"]["rows"]] == [0.5, 0.75, 1.0, 1.5, 2.0, 3.0]
+    assert report["feature_quality"] is None and report["odometry"] is None
+    disparities = [row["median_disparity_px"] for row in report["stereo_sweep"]["rows"]]
+    assert disparities == sorted(disparities, reverse=True)  # the higher, the smaller
+    assert "stereo altitude sweep" in result.stdout and "target (>= 70 % matched at every altitude)" in result.stdout

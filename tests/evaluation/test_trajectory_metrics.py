@@ -10,6 +10,7 @@ from caustic_ros.evaluation.trajectory_metrics import (
     StampedPoses,
     absolute_trajectory_error,
     associate,
+    distance_relative_pose_error,
     evaluate_trajectory,
     path_length_m,
     relative_pose_error,
@@ -118,6 +119,23 @@ def test_rpe_over_two_seconds_doubles_a_constant_velocity_error() -> None:
         relative_pose_error(estimated, truth, delta_s=0.0)
     with pytest.raises(GeometryError, match="apart"):
         relative_pose_error(estimated, truth, delta_s=60.0)
+
+
+def test_rpe_per_metre_of_a_scale_error_is_that_error_per_metre_whatever_the_speed() -> None:
+    for speed in (0.2, 0.5):
+        truth = _glide(seconds=12.0, speed_mps=speed)
+        start = truth.positions[0]
+        # A 3 % scale error: every metre of travel comes out 1.03 m long.
+        scaled = truth.poses.copy()
+        scaled[:, :3, 3] = start + 1.03 * (truth.positions - start)
+        rpe = distance_relative_pose_error(StampedPoses.create(truth.stamps_s, scaled), truth)
+        assert rpe.delta_m == 1.0 and rpe.pairs > 10
+        assert rpe.translation_percent == pytest.approx(3.0, rel=0.12)
+        assert rpe.rotation_rmse_deg < 1e-6
+    with pytest.raises(GeometryError, match="1 m of travel apart"):
+        distance_relative_pose_error(truth, _glide(seconds=2.0, speed_mps=0.2))
+    with pytest.raises(ConfigError):
+        distance_relative_pose_error(truth, truth, delta_m=0.0)
 
 
 def test_poses_are_paired_by_nearest_stamp_within_the_tolerance() -> None:
