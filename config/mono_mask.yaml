@@ -1,12 +1,18 @@
-# caustic_mask_node for one camera: /camera.
+# One camera, /camera: caustic_mask_node's masks and caustic_feature_node's /camera/features
+# (VINS-Fusion's layout, camera_id 0, point channels zero: what VINS-Mono, OpenVINS and
+# ORB-SLAM3's monocular front ends read). A camera without a stereo partner gets no odometry.
 #   caustic_mask_node --ros-args --params-file config/mono_mask.yaml
-#   caustic-ros run --params config/mono_mask.yaml
+#   caustic_feature_node --ros-args --params-file config/mono_mask.yaml
+#   caustic-ros run --params config/mono_mask.yaml                  # masks and features, one process
+#   caustic-ros run --params config/mono_mask.yaml --ros-args -r __ns:=/rov -p "cameras:=[front]"
 #   caustic-ros replay my_dive/ --output my_dive_masked/ --params config/mono_mask.yaml
 /**:  # any node name and namespace (-r __ns:=/rov, -r __node:=...)
   ros__parameters:
     # Camera namespaces: <cam>/image_raw in, <cam>/caustic_mask (mono8) out. Read-only.
     # Absolute names stay as they are; relative ones (front) resolve under the node's
-    # namespace (/rov/front under -r __ns:=/rov).
+    # namespace (/rov/front under -r __ns:=/rov). caustic_feature_node takes the same list:
+    # a <x>/left with its <x>/right is a stereo rig, every other camera gets <cam>/features
+    # on its own.
     cameras: ["/camera"]
     # raw: sensor_msgs/Image on <cam>/image_raw;
     # compressed: sensor_msgs/CompressedImage on <cam>/image_raw/compressed (jpeg/png).
@@ -22,7 +28,8 @@
     threshold: 0.5
     # Grow the caustic mask by this radius in px (0..64) so features stay off caustic borders.
     margin_px: 2
-    # onnxruntime intra-op threads; 0 lets onnxruntime choose.
+    # onnxruntime intra-op threads per inference; 0: the cores this process may use, shared
+    # among the node's mask workers (one each for a stereo pair on 2 cores).
     threads: 0
     # true: 128 px tiles, stride 32, averaged (paper Sec. 4.1.1); slower, finer borders.
     sliding_window: false
@@ -65,5 +72,23 @@
     queue_size: 8
     # A frame that waited longer than this (s) for the mask stage is dropped and counted.
     max_latency_s: 0.5
+    # Threads that mask frames: each camera's frames one at a time and in order, cameras side
+    # by side (a stereo pair's two frames at once). 0 = one per camera, at most the cores.
+    # Under caustic-ros run they also run the stereo stages on the pairs they complete.
+    # Read-only.
+    workers: 0
     # Seconds between /diagnostics messages. Read-only.
     diagnostics_period: 1.0
+    # --- features of the camera (caustic_feature_node; caustic-ros run) ---
+    # Detector of new features: shi_tomasi (tracked by KLT, measured best), brisk, orb, sift, akaze.
+    feature_detector: shi_tomasi
+    # Most features per image, spread over an 8x6 grid.
+    max_features: 250
+    # Share of a feature's KLT window or descriptor support that must be free of caustic pixels.
+    feature_margin_scale: 1.0
+    # Divide the image by its local mean first (the light between caustic lines changes too).
+    feature_normalise: true
+    # With a light-field model: divide its caustic gain out instead.
+    feature_flatten: false
+    # Also publish <cam>/features_image (bgr8) with the features drawn.
+    publish_features_image: false

@@ -25,7 +25,8 @@
     threshold: 0.5
     # Grow the caustic mask by this radius in px (0..64) so features stay off caustic borders.
     margin_px: 2
-    # onnxruntime intra-op threads; 0 lets onnxruntime choose.
+    # onnxruntime intra-op threads per inference; 0: the cores this process may use, shared
+    # among the node's mask workers (one each for a stereo pair on 2 cores).
     threads: 0
     # true: 128 px tiles, stride 32, averaged (paper Sec. 4.1.1); slower, finer borders.
     sliding_window: false
@@ -64,13 +65,24 @@
     # Keep-last depth of subscriptions and publishers (1..100). Read-only.
     qos_depth: 5
     # Frames waiting per camera for the mask stage (1..100); a full queue drops its oldest.
-    # 1 keeps only the newest frame. Read-only.
+    # 1 keeps only the newest frame. The stereo nodes read it as the pairs waiting per rig
+    # for their stages (a pair is dropped whole, never half of it). Read-only.
     queue_size: 8
-    # A frame that waited longer than this (s) for the mask stage is dropped and counted.
+    # A frame that waited longer than this (s) for the mask stage is dropped and counted; so
+    # is a pair received (its later frame) longer ago than this when the stereo stages could
+    # take it. Every drop is counted by its reason in /diagnostics and logged.
     max_latency_s: 0.5
+    # Threads that mask frames: each camera's frames one at a time and in order, cameras side
+    # by side (a stereo pair's two frames at once). 0 = one per camera, at most the cores.
+    # Under caustic-ros run they also run the stereo stages on the pairs they complete.
+    # Read-only.
+    workers: 0
     # Seconds between /diagnostics messages. Read-only.
     diagnostics_period: 1.0
     # --- features and odometry (caustic_feature_node, caustic_odometry_node) ---
+    # The stereo nodes read `cameras` above too: left_camera + right_camera is their rig when
+    # both are listed, any other <x>/left with its <x>/right another, and every other camera
+    # gets <cam>/features on its own. Without `cameras`, the rig is left_camera + right_camera.
     # The rig's cameras (read-only); relative names resolve under the node's namespace.
     left_camera: /stereo/left
     right_camera: /stereo/right

@@ -54,7 +54,10 @@ def run(args: argparse.Namespace) -> int:
         if any(stage in stages for stage in ("features", "odometry", "correct")):
             from caustic_ros.nodes.stereo_node import CausticStereoNode
 
-            stereo = CausticStereoNode(stages=tuple(s for s in stages if s != "masks"), masks_from_topics=False)
+            # The stereo stages run on the mask node's workers: no more threads than cores compete,
+            # and a pair's stages come before the next frames are masked.
+            stereo = CausticStereoNode(stages=tuple(s for s in stages if s != "masks"), masks_from_topics=False,
+                                       workers=masks)
             masks.result_listeners.append(stereo.offer)
             nodes.append(stereo)
         executor = MultiThreadedExecutor(num_threads=args.threads or None)

@@ -1,9 +1,12 @@
 """Per-camera frame accounting for a node's ``/diagnostics`` (plain code, no rclpy).
 
 A camera's frames are *received* (the subscription saw them), *dropped* (they waited
-longer than the latency bound, or newer frames found the queue full), *rejected*
-(undecodable or unusable input), *failed* (the processor raised) or *processed* (a mask
-was published).
+longer than the latency bound, newer frames found the queue full, or, in the stereo
+nodes, they found no partner: each drop with its reason), *rejected* (undecodable or
+unusable input), *failed* (the processor raised) or *processed* (a mask was published).
+Events that lose nothing but that an integrator must hear of (a time jump back, an odometry
+that lost its track) are *notices*: like drops they turn the status to WARN while they
+are recent, with their words as the summary.
 """
 
 from __future__ import annotations
@@ -37,6 +40,10 @@ class FrameStatsSnapshot:
     recent_failed: int
     seconds_since_last_frame: float | None
     last_error: str
+    #: Totals of dropped inputs by reason (``late``, ``overflow``, ...).
+    dropped_by_reason: dict[str, int] = dataclasses.field(default_factory=dict)
+    #: The newest notice within the window, ``""`` without one.
+    recent_notice: str = ""
 
     @property
     def level(self) -> int:
@@ -44,7 +51,7 @@ class FrameStatsSnapshot:
         STALE when no frame arrived recently, OK otherwise."""
         if self.recent_failed:
             return LEVEL_ERROR
-        if self.recent_dropped or self.recent_rejected:
+        if self.recent_dropped or self.recent_rejected or self.recent_notice:
             return LEVEL_WARN
         if self.seconds_since_last_frame is None or self.seconds_since_last_frame > 5.0:
             return LEVEL_STALE
@@ -55,7 +62,10 @@ class FrameStatsSnapshot:
         if self.recent_failed:
             return f"processing failed on {self.recent_failed} recent frames: {self.last_error}"
         if self.recent_rejected or self.recent_dropped:
-            return f"{self.recent_rejected} frames rejected, {self.recent_dropped} dropped recently"
+            summary = f"{self.recent_rejected} frames rejected, {self.recent_dropped} dropped recently"
+            return f"{summary}; {self.recent_notice}" if self.recent_notice else summary
+        if self.recent_notice:
+            return self.recent_notice
         if self.seconds_since_last_frame is None:
             return "no frames received yet"
         if self.seconds_since_last_frame > 5.0:
@@ -77,6 +87,7 @@ class FrameStats:
         self._events: collections.deque[tuple[float, str, float]] = collections.deque()
         self._last_frame_time: float | None = None
         self._last_error = ""
+        self._notices: collections.deque[tuple[float, str]] = collections.deque()
 
     def _record(self, now: float, kind: str, latency_s: float = 0.0) -> None:
         self._totals[kind] += 1
@@ -87,13 +98,20 @@ class FrameStats:
             self._totals["received"] += 1
             self._last_frame_time = now
 
-    def dropped(self, now: float, *, late: bool = False) -> None:
-        """A frame dropped unprocessed: ``late`` when it waited past the latency bound,
-        else pushed out of a full queue."""
+    def dropped(self, now: float, *, late: bool = False, reason: str = "") -> None:
+        """An input dropped unprocessed, for ``reason`` (``late`` when it waited past the
+        latency bound; without one, ``late`` or ``overflow``: pushed out of a full queue)."""
+        reason = reason or ("late" if late else "overflow")
         with self._lock:
             self._record(now, "dropped")
-            if late:
+            self._totals[f"dropped:{reason}"] += 1
+            if reason == "late":
                 self._totals["dropped_late"] += 1
+
+    def notice(self, now: float, text: str) -> None:
+        """Something to warn about that lost no input (a time jump back, an odometry re-initialised)."""
+        with self._lock:
+            self._notices.append((now, text))
 
     def rejected(self, now: float, error: str) -> None:
         with self._lock:
@@ -113,6 +131,8 @@ class FrameStats:
         with self._lock:
             while self._events and self._events[0][0] < now - self.window_s:
                 self._events.popleft()
+            while self._notices and self._notices[0][0] < now - self.window_s:
+                self._notices.popleft()
             recent = collections.Counter(kind for _, kind, _ in self._events)
             latencies = sorted(latency for _, kind, latency in self._events if kind == "processed")
             done_times = [t for t, kind, _ in self._events if kind == "processed"]
@@ -134,6 +154,9 @@ class FrameStats:
                 recent_failed=recent["failed"],
                 seconds_since_last_frame=None if self._last_frame_time is None else now - self._last_frame_time,
                 last_error=self._last_error,
+                dropped_by_reason={key.removeprefix("dropped:"): count for key, count in self._totals.items()
+                                   if key.startswith("dropped:")},
+                recent_notice=self._notices[-1][1] if self._notices else "",
             )
 
 

@@ -6,19 +6,22 @@ caustic, the source's header and size) and optionally ``<cam>/caustic_probabilit
 The node only converts messages and drives :class:`MaskProcessor`, the same mask stage
 the offline replay uses.
 
-Frames are never queued behind a slow model: the subscription keeps the newest message
-per camera and counts the ones it replaces as dropped; a worker thread segments the
-newest frame of each camera in turn. Undecodable input is logged (throttled), counted
-as rejected in ``/diagnostics`` and skipped.
+The subscription callbacks only queue the message (a few frames per camera, dropped only
+past the latency bound or a full queue, every drop counted); worker threads mask them, each
+camera's frames one at a time and in order, different cameras side by side, so that the
+two frames of a stereo pair are masked together. Undecodable input is logged (throttled),
+counted as rejected in ``/diagnostics`` and skipped. A camera whose stamps jump back (a bag
+played in a loop, a simulator reset) is warned about once per jump and goes on.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from typing import Any
 
 import rclpy
@@ -32,17 +35,18 @@ from caustic_ros.core.segmentation import OnnxSegmenter
 from caustic_ros.errors import CausticError, ConfigError, ImageEncodingError
 from caustic_ros.io.image_codec import decode_compressed, decode_image
 from caustic_ros.nodes.node_main import run_node
-from caustic_ros.nodes.frame_queue import LATE, FrameQueues
+from caustic_ros.nodes.frame_queue import OVERFLOW, FrameQueues
 from caustic_ros.nodes.frame_stats import LEVEL_OK, LEVEL_STALE, LEVEL_WARN, FrameStats
 from caustic_ros.nodes.parameters import declare_parameter_table
 from caustic_ros.nodes.qos_matching import RELIABILITY_SETTINGS, AdaptiveSubscription
 from caustic_ros.pipeline.mask_parameters import (
     MASK_NODE_PARAMETERS,
     PROCESSOR_PARAMETERS,
+    MaskNodeSettings,
     validate_mask_node_values,
 )
 from caustic_ros.nodes.messages import RCLPY_TYPES, message_class
-from caustic_ros.pipeline.mask_processor import MaskProcessor, MaskResult
+from caustic_ros.pipeline.mask_processor import MaskConfig, MaskProcessor, MaskResult
 from caustic_ros.pipeline.output_messages import MESSAGE_TYPE_NAMES, output_message
 from caustic_ros.pipeline.params import is_known_parameter, unknown_parameters_message
 from caustic_ros.pipeline.stage import Frame, MaskStage
@@ -89,6 +93,9 @@ class CameraChannel:
     namespace: str
     stats: FrameStats
     input: AdaptiveSubscription | None = None
+    #: The stamp of the last frame masked (ns), to see a jump back; jumps seen so far.
+    last_stamp_ns: int | None = None
+    time_jumps: int = 0
     #: Output topic name (``caustic_mask``) -> its publisher, for the outputs the stage has on.
     publishers: dict[str, Any] = dataclasses.field(default_factory=dict)
 
@@ -103,7 +110,8 @@ class CausticMaskNode(Node):
         unknown = sorted(name for name in getattr(self, "_parameter_overrides", {}) if not is_known_parameter(name))
         if unknown:
             self.get_logger().warning(f"{unknown_parameters_message(unknown)}: ignored")
-        self._stage = MaskStage(MaskProcessor(self.settings.mask),
+        self._workers = self.settings.workers or max(1, min(len(self.settings.cameras), usable_cores()))
+        self._stage = MaskStage(MaskProcessor(self._worker_mask_config(self.settings)),
                                 compressed_mask=self.settings.publish_compressed_mask)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -122,7 +130,7 @@ class CausticMaskNode(Node):
         self._queues = FrameQueues([channel.namespace for channel in self._channels],
                                    size=self.settings.queue_size, max_latency_s=self.settings.max_latency_s,
                                    on_drop=lambda camera, reason, now: by_namespace[camera].stats.dropped(
-                                       now, late=reason == LATE))
+                                       now, reason=reason), exclusive=True)
         for channel in self._channels:
             topic = f"{channel.name}/image_raw/compressed" if compressed else f"{channel.name}/image_raw"
             resolved = self.resolve_topic_name(topic)
@@ -131,16 +139,22 @@ class CausticMaskNode(Node):
                 self, CompressedImage if compressed else Image, topic,
                 lambda msg, ch=channel: self._on_image(ch, msg),
                 requested=reliability, depth=depth, label=channel.namespace, requested_by=requested_by)
+        self._publishers_lock = threading.Lock()
         self._sync_publishers(self._stage)
         self._qos_timer = self.create_timer(QOS_REFRESH_S, self._refresh_subscriptions)
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diagnostics_timer = self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
         self._stopping = False
-        #: Called from the worker with every masked frame and its result (``caustic-ros run``
-        #: hands them to the stereo stages this way, without a round trip over topics).
-        self.result_listeners: list[Callable[[Frame, MaskResult], None]] = []
-        self._worker = threading.Thread(target=self._work, name=f"{node_name}_worker", daemon=True)
-        self._worker.start()
+        #: Called from a worker with every masked frame, its result and when the frame was
+        #: received (monotonic s); ``caustic-ros run`` hands them to the stereo stages this
+        #: way, without a round trip over topics. Each camera's frames come in order.
+        self.result_listeners: list[Callable[[Frame, MaskResult, float], None]] = []
+        #: Queue key -> handler of the work other nodes hand these workers (:meth:`share_workers`).
+        self._handlers: dict[Hashable, Callable[[Hashable, Any, float], None]] = {}
+        self._worker_threads = [threading.Thread(target=self._work, name=f"{node_name}_worker{index}", daemon=True)
+                                for index in range(self._workers)]
+        for worker in self._worker_threads:
+            worker.start()
         processor = self._stage.processor
         segmenter = processor.segmenter
         working = f" at {segmenter.working_size_description()}" if isinstance(segmenter, OnnxSegmenter) else ""
@@ -150,7 +164,18 @@ class CausticMaskNode(Node):
         self.get_logger().info(
             f"segmenter {segmenter.name}{working} on "
             f"{', '.join(c.namespace for c in self._channels)} ({self.settings.input_transport}; queue "
-            f"{self.settings.queue_size} frames, at most {self.settings.max_latency_s:g} s old)")
+            f"{self.settings.queue_size} frames, at most {self.settings.max_latency_s:g} s old; {self._workers} "
+            f"worker{'s' if self._workers > 1 else ''} of {self._stage.processor.config.threads or 'auto'} "
+            f"onnxruntime thread{'s' if self._stage.processor.config.threads != 1 else ''})")
+
+    def _worker_mask_config(self, settings: MaskNodeSettings) -> MaskConfig:
+        """The mask stage's configuration, with ``threads`` 0 resolved to the cores shared among
+        the workers: onnxruntime's own choice is every core for each inference, and workers
+        running side by side would then spin against each other (measured live: a busy stereo
+        worker beside them slowed to half its speed)."""
+        if settings.mask.threads or self._workers <= 1:
+            return settings.mask
+        return dataclasses.replace(settings.mask, threads=max(1, usable_cores() // self._workers))
 
     def _subscription_qos(self, topic: str) -> tuple[str, int, str]:
         """Reliability, depth and the deciding parameter for one image topic: the standard
@@ -191,8 +216,8 @@ class CausticMaskNode(Node):
             return SetParametersResult(successful=True)
         try:
             settings = validate_mask_node_values(self._current_values(changes))
-            processor = (self._stage.processor.reconfigured(settings.mask) if PROCESSOR_PARAMETERS & changes.keys()
-                         else self._stage.processor)
+            processor = (self._stage.processor.reconfigured(self._worker_mask_config(settings))
+                         if PROCESSOR_PARAMETERS & changes.keys() else self._stage.processor)
         except CausticError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.settings = settings
@@ -207,13 +232,14 @@ class CausticMaskNode(Node):
         """Advertise exactly the outputs the stage has on (from the worker once running, so that
         a publisher is never destroyed while a frame is published on it)."""
         wanted = stage.outputs()
-        for channel in self._channels:
-            for name in [name for name in channel.publishers if name not in wanted]:
-                self.destroy_publisher(channel.publishers.pop(name))
-            for name, kind in wanted.items():
-                if name not in channel.publishers:
-                    channel.publishers[name] = self.create_publisher(
-                        message_class(MESSAGE_TYPE_NAMES[kind]), f"{channel.name}/{name}", self._output_qos)
+        with self._publishers_lock:
+            for channel in self._channels:
+                for name in [name for name in channel.publishers if name not in wanted]:
+                    self.destroy_publisher(channel.publishers.pop(name))
+                for name, kind in wanted.items():
+                    if name not in channel.publishers:
+                        channel.publishers[name] = self.create_publisher(
+                            message_class(MESSAGE_TYPE_NAMES[kind]), f"{channel.name}/{name}", self._output_qos)
 
     # --- frames --------------------------------------------------------------------------
 
@@ -222,12 +248,33 @@ class CausticMaskNode(Node):
         channel.stats.received(now)
         self._queues.put(channel.namespace, msg, now)
 
+    def share_workers(self, key: Hashable, handler: Callable[[Hashable, Any, float], None], *, size: int,
+                      max_latency_s: float, on_drop: Callable[[Hashable, str, float], None]) -> FrameQueues:
+        """Let this node's workers run ``handler(key, item, queued_at)`` on what is queued under
+        ``key``, before any frame to mask; returns the queues to put the items in.
+
+        ``caustic-ros run`` queues the stereo pairs the masks complete here: the workers that
+        masked a pair's frames run its stereo stages before they take the next frames, so that
+        no more threads than cores compete, and frames that cannot be kept up with are dropped
+        (as late) before any work went into them. One item of ``key`` at a time, in order.
+        """
+        self._queues.add_queue(key, size=size, max_latency_s=max_latency_s, on_drop=on_drop, first=True)
+        self._handlers[key] = handler
+        return self._queues
+
     def _work(self) -> None:
         by_namespace = {channel.namespace: channel for channel in self._channels}
         while True:
             item = self._queues.take(time.monotonic)
             if item is None:
                 return
+            handler = self._handlers.get(item.camera)
+            if handler is not None:
+                try:
+                    handler(item.camera, item.message, item.received_at)
+                finally:
+                    self._queues.release(item.camera)
+                continue
             channel = by_namespace[item.camera]
             try:
                 self._process(channel, item.message, item.received_at)
@@ -237,12 +284,15 @@ class CausticMaskNode(Node):
                 channel.stats.failed(time.monotonic(), f"{type(exc).__name__}: {exc}")
                 self.get_logger().error(f"{channel.namespace}: unexpected error: {exc!r}",
                                         throttle_duration_sec=LOG_THROTTLE_S)
+            finally:
+                self._queues.release(item.camera)
 
     def _process(self, channel: CameraChannel, msg: Any, received_at: float) -> None:
         stage = self._stage
         try:
             image = decode_compressed(msg) if isinstance(msg, CompressedImage) else decode_image(msg)
             frame = Frame.from_header(channel.namespace, image, msg.header, encoding=getattr(msg, "encoding", ""))
+            self._check_time(channel, frame.stamp_ns)
             result = stage.process(frame)
         except ImageEncodingError as exc:
             channel.stats.rejected(time.monotonic(), str(exc))
@@ -259,7 +309,18 @@ class CausticMaskNode(Node):
             channel.publishers[output.name].publish(output_message(output, RCLPY_TYPES))
         channel.stats.processed(time.monotonic(), time.monotonic() - received_at)
         for listener in self.result_listeners:
-            listener(frame, result.value)
+            listener(frame, result.value, received_at)
+
+    def _check_time(self, channel: CameraChannel, stamp_ns: int) -> None:
+        """Warn once per jump back of a camera's stamps; the stage restarts a video model's history itself."""
+        previous, channel.last_stamp_ns = channel.last_stamp_ns, stamp_ns
+        if previous is None or stamp_ns >= previous:
+            return
+        channel.time_jumps += 1
+        text = (f"time jumped back by {(previous - stamp_ns) * 1e-9:.3f} s (stamp {stamp_ns * 1e-9:.3f} s after "
+                f"{previous * 1e-9:.3f} s): a bag played again or a simulator reset; going on")
+        channel.stats.notice(time.monotonic(), text)
+        self.get_logger().warning(f"{channel.namespace}: {text}")
 
     # --- diagnostics ---------------------------------------------------------------------
 
@@ -283,6 +344,7 @@ class CausticMaskNode(Node):
                 "frames_processed": str(snap.processed),
                 "frames_dropped": str(snap.dropped),
                 "frames_dropped_late": str(snap.dropped_late),
+                "frames_dropped_overflow": str(snap.dropped_by_reason.get(OVERFLOW, 0)),
                 "frames_rejected": str(snap.rejected),
                 "frames_failed": str(snap.failed),
                 "frames_waiting": str(self._queues.pending(channel.namespace)),
@@ -294,6 +356,7 @@ class CausticMaskNode(Node):
                 "segmenter": processor.segmenter.name,
                 "temporal_reference_frames": str(history.depth if history is not None else 0),
                 "temporal_resets": str(history.resets if history is not None else 0),
+                "time_jumps": str(channel.time_jumps),
                 "last_error": snap.last_error,
             }
             level, message = snap.level, snap.summary
@@ -314,9 +377,15 @@ class CausticMaskNode(Node):
     def destroy_node(self) -> None:
         self._stopping = True
         self._queues.close()
-        if self._worker.is_alive():
-            self._worker.join(timeout=10.0)
+        for worker in self._worker_threads:
+            if worker.is_alive():
+                worker.join(timeout=10.0)
         super().destroy_node()
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (a container's CPU set, not the host's count)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def main(args: list[str] | None = None) -> int:

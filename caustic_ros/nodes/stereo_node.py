@@ -1,19 +1,26 @@
 """``caustic_feature_node`` and ``caustic_odometry_node``: the stereo stages, live.
 
-``caustic_feature_node`` subscribes each camera of a rig (``<cam>/image_raw`` or
+``caustic_feature_node`` subscribes each camera of its rigs (``<cam>/image_raw`` or
 ``.../compressed``, ``<cam>/caustic_mask`` from ``caustic_mask_node``, ``<cam>/camera_info``),
-joins each image with its mask by header stamp, pairs left and right frames with the
-package's approximate-time synchronizer and runs the features stage: ``<rig>/features``
-(``sensor_msgs/PointCloud``, VINS-Fusion's layout, reliable) and optionally
-``<rig>/features_image``. With ``stages`` features and odometry (as ``caustic-ros run`` builds
-it, fed the masks in process) it also runs the odometry.
+joins each image with its mask by header stamp, pairs left and right frames by stamp (within
+``sync_slop_s``) and runs the features stage: ``<rig>/features`` (``sensor_msgs/PointCloud``,
+VINS-Fusion's layout, reliable) and optionally ``<rig>/features_image``. A camera without a
+partner is a rig of its own and publishes ``<cam>/features`` (camera 0, point channels zero).
+With ``stages`` features and odometry (as ``caustic-ros run`` builds it, fed the masks in
+process) it also runs the odometry on its stereo rigs.
 
 ``caustic_odometry_node`` subscribes ``<rig>/features`` and the two ``camera_info`` and
 publishes ``<rig>/odometry`` (``nav_msgs/Odometry``) and ``<rig>/path``; where tf2 is
 importable it also broadcasts ``odom_frame`` -> the camera's optical frame.
 
-Both drive the same stage objects the replay does; frames wait in a short queue for one
-worker thread, so the executor never blocks on the stages.
+Both drive the same stage objects the replay does. Frames are paired before they queue, so
+the queue holds whole pairs and what it drops (past ``max_latency_s``, or pushed out of a
+full queue) is a pair, never half of one; one worker thread runs the stages, so the
+executor never blocks on them. Outputs are advertised at start-up, so that a subscriber has
+matched them before the first pair is answered. Every input that gets no answer is counted
+under its reason in ``/diagnostics`` (which then says WARN) and logged, rate-limited; stamps
+that jump back (a bag played again, a simulator reset) are warned about once per jump and
+the chain goes on with the new frames.
 """
 
 from __future__ import annotations
@@ -37,20 +44,21 @@ from caustic_ros.core.visualize import draw_features
 from caustic_ros.errors import CausticError, ConfigError, GeometryError, ImageEncodingError
 from caustic_ros.io.camera_model import camera_model_from_camera_info
 from caustic_ros.io.image_codec import decode_compressed, decode_image
-from caustic_ros.nodes.node_main import run_node
-from caustic_ros.nodes.frame_queue import LATE, FrameQueues
+from caustic_ros.nodes.frame_queue import FrameQueues
 from caustic_ros.nodes.frame_stats import LEVEL_OK, LEVEL_STALE, LEVEL_WARN, FrameStats
 from caustic_ros.nodes.messages import RCLPY_TYPES, message_class
+from caustic_ros.nodes.node_main import run_node
 from caustic_ros.nodes.parameters import declare_parameter_table
 from caustic_ros.nodes.qos_matching import AdaptiveSubscription
+from caustic_ros.nodes.stamp_join import NEW_JUMP, StampJoin
 from caustic_ros.pipeline.feature_stage import stereo_points_from_cloud
 from caustic_ros.pipeline.mask_processor import MaskResult
 from caustic_ros.pipeline.odometry_stage import OdometryStage
 from caustic_ros.pipeline.output_messages import MESSAGE_TYPE_NAMES, output_message
 from caustic_ros.pipeline.stage import BGR8_IMAGE, Frame, Output
-from caustic_ros.pipeline.stage_registry import stereo_stage_factory
-from caustic_ros.pipeline.stereo_parameters import STEREO_NODE_PARAMETERS, stereo_settings
-from caustic_ros.pipeline.stereo_runner import CameraPair, StereoRunner
+from caustic_ros.pipeline.stage_registry import STEREO_ONLY, stereo_stage_factory
+from caustic_ros.pipeline.stereo_parameters import STEREO_NODE_PARAMETERS, StereoSettings, stereo_settings
+from caustic_ros.pipeline.stereo_runner import CameraPair, StereoRunner, camera_rigs
 
 FEATURE_NODE_NAME = "caustic_feature_node"
 CORRECTOR_NODE_NAME = "caustic_corrector_node"
@@ -59,12 +67,21 @@ LOG_THROTTLE_S = 5.0
 QOS_REFRESH_S = 0.5
 #: Frames that arrive before their camera's first camera_info are held for it (a driver
 #: publishes the two together, but DDS delivers each topic on its own and the image may come
-#: first): at most this many per queue, and only this long after the first of them; a
+#: first): at most this many pairs per rig, and only this long after the first of them; a
 #: driver that sends no camera_info at all gets its frames failed with the reason after that.
 HELD_BEFORE_INFO = 8
 FIRST_INFO_WAIT_S = 2.0
 #: Images and masks of one camera waiting for each other, by stamp.
 JOIN_DEPTH = 30
+IMAGE, MASK = "image", "mask"
+
+#: Why an input got no answer: the diagnostics key ``inputs_dropped_<reason>`` counts each.
+#: late: its pair waited past max_latency_s; overflow: pushed out of a full queue by a newer
+#: pair; unpaired: no partner of its stamp came (its partner was dropped, or the stamps
+#: jumped back before it came); before_camera_info: more pairs came before the first
+#: camera_info than are held for it; no_mask / no_image: an image whose mask, or a mask
+#: whose image, never came (masks from topics).
+DROP_REASONS = ("late", "overflow", "unpaired", "before_camera_info", "no_mask", "no_image")
 
 
 def _reliable(depth: int) -> QoSProfile:
@@ -75,38 +92,95 @@ def _stamp_ns(header: Any) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
+def cameras_given(node: Node) -> bool:
+    """Whether ``cameras`` was set at start-up (a params file, ``-p``), not left at its default.
+
+    rclpy keeps start-up values in ``Node._parameter_overrides`` (every release since Foxy).
+    """
+    return "cameras" in getattr(node, "_parameter_overrides", {})
+
+
+def node_rigs(settings: StereoSettings, resolve: Any, *, use_cameras: bool) -> tuple[list[CameraPair], dict[str, str]]:
+    """The rigs a stereo node runs, and each camera's resolved namespace -> its name as configured.
+
+    With ``use_cameras`` (``cameras`` was given): ``left_camera`` + ``right_camera`` when both
+    are among the cameras (under ``rig_namespace`` if set), then the rigs of the others
+    (:func:`camera_rigs`: each ``<x>/left`` with ``<x>/right``, the rest single cameras);
+    otherwise the one rig ``left_camera`` + ``right_camera``.
+
+    Raises:
+        ConfigError: two rigs that would publish under one namespace.
+    """
+    configured = list(settings.cameras) if use_cameras else [settings.left_camera, settings.right_camera]
+    names = {resolve(name): name for name in configured}
+    left, right = resolve(settings.left_camera), resolve(settings.right_camera)
+    rigs: list[CameraPair] = []
+    rest = list(names)
+    if left in names and right in names:
+        pair = CameraPair.of(left, right)
+        if settings.rig_namespace:
+            pair = CameraPair(left, right, resolve(settings.rig_namespace))
+        rigs.append(pair)
+        rest = [camera for camera in rest if camera not in (left, right)]
+    rigs.extend(camera_rigs(rest))
+    namespaces = [rig.namespace for rig in rigs]
+    if len(set(namespaces)) != len(namespaces):
+        msg = f"two rigs would publish under one namespace: {', '.join(namespaces)}; set rig_namespace"
+        raise ConfigError(msg)
+    return rigs, names
+
+
+@dataclasses.dataclass(frozen=True)
+class PairItem:
+    """A rig's frames of one instant, waiting for the stages.
+
+    Attributes:
+        frames: ``(camera, image, mask)`` per camera, left first: an image message and a mask
+            message (masks from topics) or a decoded :class:`Frame` and its :class:`MaskResult`
+            (in process).
+        received_at: when the later of them was received (monotonic s).
+    """
+
+    frames: tuple[tuple[str, Any, Any], ...]
+    received_at: float
+
+
 class _StereoNodeBase(Node):
-    """Parameters, the rig's names, calibrations, the output publishers and the worker."""
+    """Parameters, the rigs, calibrations, output publishers, per-rig counters and the worker."""
 
     def __init__(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.settings = stereo_settings(declare_parameter_table(self, STEREO_NODE_PARAMETERS))
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        left = self.resolve_topic_name(self.settings.left_camera, only_expand=True)
-        right = self.resolve_topic_name(self.settings.right_camera, only_expand=True)
-        pair = CameraPair.of(left, right)
-        if self.settings.rig_namespace:
-            pair = CameraPair(left, right, self.resolve_topic_name(self.settings.rig_namespace, only_expand=True))
-        self.pair = pair
-        self.names = {left: self.settings.left_camera, right: self.settings.right_camera}
+        self.rigs, self.names = node_rigs(self.settings, lambda name: self.resolve_topic_name(name, only_expand=True),
+                                          use_cameras=cameras_given(self))
         self.camera_models: dict[str, Any] = {}
-        #: Queue key -> (frame, received) held until the cameras it needs have a camera_info.
+        #: Rig namespace -> pairs held until the rig's cameras have a camera_info.
         self._held: dict[str, collections.deque[Any]] = {}
         self._held_cameras: dict[str, tuple[str, ...]] = {}
         self._held_since: dict[str, float] = {}
         self._held_lock = threading.Lock()
-        self.stats = FrameStats()
+        self.stats: dict[str, FrameStats] = {}
         self._output_publishers: dict[str, Any] = {}
-        self._info_inputs = [
-            AdaptiveSubscription(self, CameraInfo, f"{name}/camera_info",
-                                 lambda msg, camera=camera: self._on_camera_info(camera, msg),
-                                 requested=self.settings.qos_reliability, depth=self.settings.qos_depth,
-                                 label=camera)
-            for camera, name in self.names.items()]
+        self._publishers_lock = threading.Lock()
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._stopping = False
         self._worker: threading.Thread | None = None
-        self._last_error = ""
+        #: Odometry stage counters seen so far, per rig, to warn of each loss, re-initialisation and reset.
+        self._odometry_seen: dict[str, tuple[int, int, int]] = {}
+
+    def _use_rigs(self, rigs: Sequence[CameraPair]) -> None:
+        """Subscribe the camera_info of every camera of ``rigs`` and count per rig."""
+        self.rigs = list(rigs)
+        self.rig_of = {rig.namespace: rig for rig in self.rigs}
+        self.stats = {rig.namespace: FrameStats() for rig in self.rigs}
+        cameras = sorted({camera for rig in self.rigs for camera in rig.cameras})
+        self._info_inputs = [
+            AdaptiveSubscription(self, CameraInfo, f"{self.names[camera]}/camera_info",
+                                 lambda msg, camera=camera: self._on_camera_info(camera, msg),
+                                 requested=self.settings.qos_reliability, depth=self.settings.qos_depth,
+                                 label=camera)
+            for camera in cameras]
 
     def _start_worker(self, queues: FrameQueues, handle: Any) -> None:
         self._queues = queues
@@ -116,15 +190,18 @@ class _StereoNodeBase(Node):
                 item = queues.take(time.monotonic)
                 if item is None:
                     return
-                try:
-                    handle(item.camera, item.message, item.received_at)
-                except Exception as exc:  # the worker must survive anything a frame can cause
-                    if self._stopping or not rclpy.ok(context=self.context):
-                        return
-                    self._fail(f"unexpected error: {exc!r}")
+                self._handle_safely(handle, item.camera, item.message, item.received_at)
 
         self._worker = threading.Thread(target=work, name=f"{self.get_name()}_worker", daemon=True)
         self._worker.start()
+
+    def _handle_safely(self, handle: Any, key: Any, item: Any, queued_at: float) -> None:
+        try:
+            handle(key, item, queued_at)
+        except Exception as exc:  # the worker must survive anything a frame can cause
+            if self._stopping or not rclpy.ok(context=self.context):
+                return
+            self._fail(_rig_key(key), f"unexpected error: {exc!r}")
 
     def _on_set_parameters(self, parameters: list[Any]) -> SetParametersResult:
         values = {spec.name: self.get_parameter(spec.name).value for spec in STEREO_NODE_PARAMETERS}
@@ -135,28 +212,32 @@ class _StereoNodeBase(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         self.settings = settings
         if hasattr(self, "_queues"):
-            self._queues.max_latency_s = settings.max_latency_s
+            self._queues.set_max_latency(settings.max_latency_s, [_queue_key(rig.namespace) for rig in self.rigs])
         return SetParametersResult(successful=True)
 
     def _on_camera_info(self, camera: str, msg: CameraInfo) -> None:
         try:
-            self.camera_models[camera] = camera_model_from_camera_info(msg)
+            model = camera_model_from_camera_info(msg)
         except GeometryError as exc:
-            self._reject(f"{camera}/camera_info: {exc}")
+            for rig in self.rigs:
+                if camera in rig.cameras:
+                    self.stats[rig.namespace].failed(time.monotonic(), f"{camera}/camera_info: {exc}")
+                    self.get_logger().error(f"{camera}/camera_info: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
             return
+        self.camera_models[camera] = model
         with self._held_lock:
             ready = [key for key, cameras in self._held_cameras.items()
                      if key in self._held and all(c in self.camera_models for c in cameras)]
             released = [(key, self._held.pop(key)) for key in ready]
-        for key, frames in released:
-            for item in frames:
+        for key, items in released:
+            for item in items:
                 self._queues.put(key, item, time.monotonic())
 
-    def _held_for_calibration(self, key: str, item: Any, cameras: Sequence[str]) -> bool:
+    def _held_for_calibration(self, key: str, item: Any, cameras: Sequence[str], inputs: int = 1) -> bool:
         """Hold ``item`` (worker thread) while one of ``cameras`` has had no camera_info yet.
 
         Returns False once they all have one, and from :data:`FIRST_INFO_WAIT_S` after the first
-        held frame on (a driver without camera_info: the frames then fail with the reason).
+        held item on (a driver without camera_info: the frames then fail with the reason).
         """
         now = time.monotonic()
         with self._held_lock:
@@ -171,73 +252,147 @@ class _StereoNodeBase(Node):
                 held.append(item)
                 while len(held) > HELD_BEFORE_INFO:
                     held.popleft()
-                    self.stats.dropped(now)
+                    self._dropped(_rig_key(key), "before_camera_info", inputs, now)
                 return True
         for earlier in timed_out or ():
             self._queues.put(key, earlier, now)
         return False
 
+    def held_count(self, namespace: str) -> int:
+        """Items of the rig ``namespace`` held for its first camera_info."""
+        with self._held_lock:
+            return len(self._held.get(_queue_key(namespace), ()))
+
     def _refresh(self, inputs: Sequence[AdaptiveSubscription]) -> None:
         for subscription in inputs:
             subscription.refresh()
 
+    def _advertise(self, topic: str, kind: str) -> Any:
+        """The publisher of ``topic``, made on first use (at start-up for every stage output)."""
+        with self._publishers_lock:
+            publisher = self._output_publishers.get(topic)
+            if publisher is None:
+                publisher = self.create_publisher(message_class(MESSAGE_TYPE_NAMES[kind]), topic,
+                                                  _reliable(max(10, self.settings.qos_depth)))
+                self._output_publishers[topic] = publisher
+            return publisher
+
     def _publish(self, outputs: Sequence[Output]) -> None:
         for output in outputs:
-            publisher = self._output_publishers.get(output.topic)
-            if publisher is None:
-                publisher = self.create_publisher(message_class(MESSAGE_TYPE_NAMES[output.kind]), output.topic,
-                                                  _reliable(self.settings.qos_depth))
-                self._output_publishers[output.topic] = publisher
-            publisher.publish(output_message(output, RCLPY_TYPES))
+            self._advertise(output.topic, output.kind).publish(output_message(output, RCLPY_TYPES))
 
-    def _reject(self, reason: str) -> None:
-        self.stats.rejected(time.monotonic(), reason)
+    def _dropped(self, key: str, reason: str, inputs: int, now: float | None = None) -> None:
+        """Count ``inputs`` frames of rig ``key`` that get no answer, and say so (rate-limited)."""
+        if inputs <= 0:
+            return
+        now = time.monotonic() if now is None else now
+        stats = self.stats[key]
+        for _ in range(inputs):
+            stats.dropped(now, reason=reason)
+        self.get_logger().warning(
+            f"{key or '/'}: dropped inputs ({', '.join(f'{r} {n}' for r, n in self._drops(key).items() if n)} "
+            f"so far; see /diagnostics inputs_dropped_*)", throttle_duration_sec=LOG_THROTTLE_S)
+
+    def _drops(self, key: str) -> dict[str, int]:
+        by_reason = self.stats[key].snapshot(time.monotonic()).dropped_by_reason
+        return {reason: by_reason.get(reason, 0) for reason in DROP_REASONS}
+
+    def _notice(self, key: str, text: str) -> None:
+        """Warn of something that lost nothing but that the user must hear of (status WARN a while)."""
+        self.stats[key].notice(time.monotonic(), text)
+        self.get_logger().warning(f"{key or '/'}: {text}")
+
+    def _reject(self, key: str, reason: str, inputs: int = 1) -> None:
+        """``inputs`` frames of rig ``key`` that cannot be used (undecodable, a bad camera_info)."""
+        now = time.monotonic()
+        for _ in range(inputs):
+            self.stats[key].rejected(now, reason)
         self.get_logger().warning(f"rejected input: {reason}", throttle_duration_sec=LOG_THROTTLE_S)
 
-    def _fail(self, reason: str) -> None:
-        self.stats.failed(time.monotonic(), reason)
+    def _fail(self, key: str, reason: str, inputs: int = 1) -> None:
+        """``inputs`` frames of rig ``key`` that a stage refused or failed on."""
+        now = time.monotonic()
+        for _ in range(inputs):
+            self.stats[key].failed(now, reason)
         self.get_logger().error(reason, throttle_duration_sec=LOG_THROTTLE_S)
 
-    def _status(self, values: dict[str, str]) -> DiagnosticStatus:
-        snap = self.stats.snapshot(time.monotonic())
+    def _watch_odometry(self, key: str, stage: Any) -> None:
+        """Warn, with the reason, when the odometry loses its track, re-initialises or resets at a time jump."""
+        counts = stage.counts
+        now = (counts.lost, counts.reinitialised, int(getattr(counts, "time_jumps", 0)))
+        before = self._odometry_seen.get(key, (0, 0, 0))
+        self._odometry_seen[key] = now
+        if now[2] > before[2]:
+            reason = getattr(counts, "last_time_jump", "")
+            self._notice(key, f"odometry reset at a jump back in time{f' ({reason})' if reason else ''}: a new map "
+                              "and path from this pair on")
+        if now[0] > before[0]:
+            self._notice(key, f"odometry lost its track ({counts.last_failure or 'no reason given'}): the pose "
+                              "follows the last velocity, then holds")
+        if now[1] > before[1]:
+            self._notice(key, f"odometry re-initialised after a lost track: a new map from this pair on "
+                              f"({now[1]} so far)")
+
+    def _status(self, rig: CameraPair, values: dict[str, str]) -> DiagnosticStatus:
+        snap = self.stats[rig.namespace].snapshot(time.monotonic())
         level = snap.level
-        if self.camera_models.keys() < {self.pair.left, self.pair.right} and level in (LEVEL_OK, LEVEL_STALE):
-            level, summary = LEVEL_WARN, "no camera_info yet for " + ", ".join(
-                camera for camera in (self.pair.left, self.pair.right) if camera not in self.camera_models)
+        missing = [camera for camera in rig.cameras if camera not in self.camera_models]
+        if missing and level in (LEVEL_OK, LEVEL_STALE):
+            level, summary = LEVEL_WARN, "no camera_info yet for " + ", ".join(missing)
         else:
             summary = snap.summary
+        drops = {f"inputs_dropped_{reason}": str(snap.dropped_by_reason.get(reason, 0)) for reason in DROP_REASONS}
         common = {"rate_hz": f"{snap.rate_hz:.2f}", "latency_mean_ms": f"{snap.latency_mean_ms:.1f}",
-                  "latency_p95_ms": f"{snap.latency_p95_ms:.1f}", "inputs_received": str(snap.received),
-                  "inputs_processed": str(snap.processed), "inputs_dropped": str(snap.dropped),
+                  "latency_median_ms": f"{snap.latency_median_ms:.1f}",
+                  "latency_p95_ms": f"{snap.latency_p95_ms:.1f}", "latency_max_ms": f"{snap.latency_max_ms:.1f}",
+                  "inputs_received": str(snap.received), "inputs_processed": str(snap.processed),
+                  "inputs_dropped": str(snap.dropped), **drops,
                   "inputs_rejected": str(snap.rejected), "inputs_failed": str(snap.failed),
-                  "calibrated": str(self.camera_models.keys() >= {self.pair.left, self.pair.right}).lower(),
-                  "last_error": snap.last_error}
+                  "held_for_camera_info": str(self.held_count(rig.namespace)),
+                  "calibrated": str(not missing).lower(), "last_error": snap.last_error}
         return DiagnosticStatus(level=bytes([level]),
-                                name=f"{self.get_name()}: {self.pair.namespace or '/'}", message=summary,
-                                hardware_id=self.pair.namespace or "/",
+                                name=f"{self.get_name()}: {rig.namespace or '/'}", message=summary,
+                                hardware_id=rig.namespace or "/",
                                 values=[KeyValue(key=k, value=v) for k, v in (common | values).items()])
 
     def destroy_node(self) -> None:
         self._stopping = True
-        if hasattr(self, "_queues"):
+        if self._worker is not None:  # queues of shared workers are closed by their owner
             self._queues.close()
         if self._worker is not None and self._worker.is_alive():
             self._worker.join(timeout=10.0)
         super().destroy_node()
 
 
+def _queue_key(namespace: str) -> tuple[str, str]:
+    """The key of a rig's queue: apart from the cameras' (a single camera's namespace is its rig's)."""
+    return ("rig", namespace)
+
+
+def _rig_key(queue_key: Any) -> str:
+    return queue_key[1] if isinstance(queue_key, tuple) else queue_key
+
+
+def _summary_values(prefix: str, summary: dict[str, Any]) -> dict[str, str]:
+    return {f"{prefix}.{k}": "" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+            for k, v in summary.items()}
+
+
 class CausticStereoNode(_StereoNodeBase):
-    """The features stage (with ``stages``: also the odometry and the correction) on a stereo rig.
+    """The features stage (with ``stages``: also the odometry and the correction) on each rig.
 
     Args:
         stages: stereo stages in pipeline order, e.g. ``("features",)``,
-            ``("features", "odometry", "correct")`` or ``("correct",)`` (the corrector node).
+            ``("features", "odometry", "correct")`` or ``("correct",)`` (the corrector node);
+            a single camera gets those that need no partner (features).
         masks_from_topics: subscribe ``<cam>/caustic_mask`` (a standalone node); False: the
             masks come in process through :meth:`offer` (``caustic-ros run``).
+        workers: run the stages on these workers (``caustic-ros run``: the mask node's, see
+            :meth:`CausticMaskNode.share_workers`) instead of a thread of the node's own.
     """
 
     def __init__(self, *, node_name: str = FEATURE_NODE_NAME, stages: Sequence[str] = ("features",),
-                 masks_from_topics: bool = True, **kwargs: Any) -> None:
+                 masks_from_topics: bool = True, workers: Any = None, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         settings = self.settings
 
@@ -247,77 +402,165 @@ class CausticStereoNode(_StereoNodeBase):
         if stage_factory is None:
             msg = f"a stereo node needs features, odometry or correct among its stages, got {', '.join(stages)}"
             raise ConfigError(msg)
-        self.runner = StereoRunner([self.pair], stage_factory, queue_size=settings.sync_queue_size,
+        mono_stages = [stage for stage in stages if stage in ("features", "odometry", "correct")
+                       and stage not in STEREO_ONLY]
+        skipped = [rig for rig in self.rigs if rig.is_mono and not mono_stages]
+        for rig in skipped:
+            self.get_logger().warning(f"{rig.left}: a single camera gets none of {', '.join(stages)} (they need a "
+                                      "stereo rig): skipped")
+        rigs = [rig for rig in self.rigs if rig not in skipped]
+        if not rigs:
+            msg = f"no rig among the cameras {', '.join(self.names)} takes the stages {', '.join(stages)}"
+            raise ConfigError(msg)
+        self._use_rigs(rigs)
+        self.runner = StereoRunner(self.rigs, stage_factory, queue_size=settings.sync_queue_size,
                                    slop_s=settings.sync_slop_s)
-        self._images: dict[str, dict[int, Any]] = {camera: {} for camera in self.names}
-        self._masks: dict[str, dict[int, Any]] = {camera: {} for camera in self.names}
-        self._join_lock = threading.Lock()
+        self._rig_of_camera = {camera: rig for rig in self.rigs for camera in rig.cameras}
+        self._pairing = {rig.namespace: StampJoin(rig.cameras, queue_size=settings.sync_queue_size,
+                                                  slop_s=settings.sync_slop_s) for rig in self.rigs if not rig.is_mono}
+        #: Single cameras: the stamp of the last frame, to see a jump back; jumps seen.
+        self._mono_last: dict[str, int] = {}
+        self._mono_jumps: collections.Counter[str] = collections.Counter()
+        self._pair_lock = threading.Lock()
+        self._joins: dict[str, StampJoin] = {}
         self._inputs: list[AdaptiveSubscription] = list(self._info_inputs)
         if masks_from_topics:
             compressed = settings.input_transport == "compressed"
-            for camera, name in self.names.items():
+            for camera in self._rig_of_camera:
+                name = self.names[camera]
+                self._joins[camera] = StampJoin((IMAGE, MASK), queue_size=JOIN_DEPTH)
                 topic = f"{name}/image_raw/compressed" if compressed else f"{name}/image_raw"
                 self._inputs.append(AdaptiveSubscription(
                     self, CompressedImage if compressed else Image, topic,
-                    lambda msg, cam=camera: self._on_input(cam, self._images, self._masks, msg),
+                    lambda msg, cam=camera: self._on_input(cam, IMAGE, msg),
                     requested=settings.qos_reliability, depth=settings.qos_depth, label=camera))
                 self.create_subscription(Image, f"{name}/caustic_mask",
-                                         lambda msg, cam=camera: self._on_input(cam, self._masks, self._images, msg),
+                                         lambda msg, cam=camera: self._on_input(cam, MASK, msg),
                                          _reliable(settings.qos_depth))
+        # Every output is advertised now: a subscriber matches it while the first frames are on
+        # their way, where a publisher made with the first answer would send it to nobody.
+        for (rig, name), kind in self.runner.outputs().items():
+            self._advertise(f"{rig.namespace}/{name}", kind)
+        if settings.publish_features_image:
+            for rig in self.rigs:
+                self._advertise(f"{rig.namespace}/features_image", BGR8_IMAGE)
         self._qos_timer = self.create_timer(QOS_REFRESH_S, lambda: self._refresh(self._inputs))
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
-        self._start_worker(FrameQueues(list(self.names), size=settings.queue_size * 2,
-                                       max_latency_s=settings.max_latency_s,
-                                       on_drop=lambda camera, reason, now: self.stats.dropped(now, late=reason == LATE)),
-                           self._process)
-        topics = sorted({f"{rig.namespace}/{name}" for rig, name in self.runner.outputs()})
-        self.get_logger().info(f"{' + '.join(stages)} on {self.pair.left} + {self.pair.right} -> "
-                               f"{', '.join(topics)}" + ("" if masks_from_topics else " (masks in process)"))
-
-    def offer(self, frame: Frame, mask: MaskResult) -> None:
-        """Hand over a masked frame in process (``caustic-ros run``: no round trip over topics)."""
-        if frame.camera in self.names:
-            self.stats.received(time.monotonic())
-            self._queues.put(frame.camera, (frame, mask), time.monotonic())
-
-    def _on_input(self, camera: str, mine: dict[str, dict[int, Any]], other: dict[str, dict[int, Any]],
-                  msg: Any) -> None:
-        """An image or a mask arrived; once both of one stamp are there, queue the frame."""
-        stamp = _stamp_ns(msg.header)
-        with self._join_lock:
-            partner = other[camera].pop(stamp, None)
-            if partner is None:
-                mine[camera][stamp] = msg
-                for waiting in (mine[camera], other[camera]):
-                    while len(waiting) > JOIN_DEPTH:
-                        del waiting[min(waiting)]
-                return
-        image, mask = (msg, partner) if mine is self._images else (partner, msg)
-        self.stats.received(time.monotonic())
-        self._queues.put(camera, (image, mask), time.monotonic())
-
-    def _process(self, camera: str, item: Any, received_at: float) -> None:
-        first, second = item
-        if not (isinstance(first, Frame) and first.camera_model is not None) \
-                and self._held_for_calibration(camera, item, (camera,)):
-            return
-        if isinstance(first, Frame):
-            frame, mask = first, second
+        keys = [_queue_key(rig.namespace) for rig in self.rigs]
+        if workers is None:
+            self._start_worker(FrameQueues(keys, size=settings.queue_size, max_latency_s=settings.max_latency_s,
+                                           on_drop=self._on_queue_drop), self._process)
         else:
-            try:
-                image = decode_compressed(first) if isinstance(first, CompressedImage) else decode_image(first)
-                mask_array = decode_image(second)
-            except ImageEncodingError as exc:
-                self._reject(f"{camera}: {exc}")
-                return
-            frame = Frame.from_header(camera, image, first.header, encoding=getattr(first, "encoding", ""))
-            mask = MaskResult(mask=mask_array, probability=None, seconds=0.0)
-        if frame.camera_model is None and camera in self.camera_models:
-            frame = dataclasses.replace(frame, camera_model=self.camera_models[camera])
-        failed_before = self.runner.counts.failed[self.pair.namespace]
-        done = self.runner.offer(frame, {"masks": mask})
-        if self.runner.counts.failed[self.pair.namespace] > failed_before:
-            self._fail(self.runner.counts.last_error.get(self.pair.namespace, ""))
+            for key in keys:
+                self._queues = workers.share_workers(
+                    key, lambda queue_key, item, queued_at: self._handle_safely(self._process, queue_key, item,
+                                                                                 queued_at),
+                    size=settings.queue_size, max_latency_s=settings.max_latency_s, on_drop=self._on_queue_drop)
+        for rig in self.rigs:
+            topics = sorted(f"{rig.namespace}/{name}" for (of, name) in self.runner.outputs() if of == rig)
+            self.get_logger().info(f"{' + '.join(stage.name for stage in self.runner.stages(rig))} on "
+                                   f"{' + '.join(rig.cameras)} -> {', '.join(topics)}"
+                                   + ("" if masks_from_topics else " (masks in process)"))
+
+    def _on_queue_drop(self, queue_key: Any, reason: str, now: float) -> None:
+        """A pair the queue dropped: every frame of it (called with the queue's lock held)."""
+        key = _rig_key(queue_key)
+        self._dropped(key, reason, len(self.rig_of[key].cameras), now)
+
+    def offer(self, frame: Frame, mask: MaskResult, received_at: float | None = None) -> None:
+        """Hand over a masked frame in process (``caustic-ros run``: no round trip over topics).
+
+        ``received_at`` is when the frame reached the mask node (monotonic s), so that the
+        latency bound and the figures count from there.
+        """
+        if frame.camera in self._rig_of_camera:
+            now = time.monotonic()
+            self.stats[self._rig_of_camera[frame.camera].namespace].received(now)
+            self._frame_ready(frame.camera, frame.stamp_ns, (frame, mask), now if received_at is None else received_at)
+
+    def _on_input(self, camera: str, stream: str, msg: Any) -> None:
+        """An image or a mask arrived; once both of one stamp are there, the frame goes on to its pair."""
+        stamp = _stamp_ns(msg.header)
+        key = self._rig_of_camera[camera].namespace
+        with self._pair_lock:
+            added = self._joins[camera].add(stream, stamp, msg)
+        self._dropped(key, "no_mask", added.unmatched.get(IMAGE, 0))
+        self._dropped(key, "no_image", added.unmatched.get(MASK, 0))
+        if added.joined is None:
+            return
+        now = time.monotonic()
+        self.stats[key].received(now)
+        self._frame_ready(camera, stamp, added.joined.items, now)
+
+    def _frame_ready(self, camera: str, stamp_ns: int, parts: tuple[Any, Any], received_at: float) -> None:
+        """A camera's frame with its mask: queue it (a single camera) or pair it with its partner first."""
+        rig = self._rig_of_camera[camera]
+        key = rig.namespace
+        if rig.is_mono:
+            with self._pair_lock:
+                previous = self._mono_last.get(camera)
+                self._mono_last[camera] = stamp_ns
+                jumped = previous is not None and stamp_ns < previous
+                if jumped:
+                    self._mono_jumps[camera] += 1
+            if jumped:
+                self._warn_jump(key, camera, previous, stamp_ns)
+            self._queues.put(_queue_key(key), PairItem(frames=((camera, *parts),), received_at=received_at),
+                             time.monotonic())
+            return
+        with self._pair_lock:
+            added = self._pairing[key].add(camera, stamp_ns, (camera, *parts, received_at))
+        if added.jump == NEW_JUMP:
+            self._warn_jump(key, camera, added.previous_stamp_ns, stamp_ns)
+        self._dropped(key, "unpaired", added.unmatched_total)
+        if added.joined is None:
+            return
+        frames = tuple(entry[:3] for entry in added.joined.items)
+        latest = max(entry[3] for entry in added.joined.items)
+        self._queues.put(_queue_key(key), PairItem(frames=frames, received_at=latest), time.monotonic())
+
+    def _warn_jump(self, key: str, camera: str, previous_ns: int | None, stamp_ns: int) -> None:
+        back = (previous_ns - stamp_ns) * 1e-9 if previous_ns is not None else 0.0
+        self._notice(key, f"time jumped back by {back:.3f} s on {camera} (stamp {stamp_ns * 1e-9:.3f} s after "
+                          f"{(previous_ns or 0) * 1e-9:.3f} s): a bag played again or a simulator reset; frames of "
+                          "the earlier stamps still waiting are dropped as unpaired, the new ones go on")
+
+    def time_jumps(self, rig: CameraPair) -> int:
+        if rig.is_mono:
+            return self._mono_jumps[rig.left]
+        return self._pairing[rig.namespace].jumps
+
+    def _process(self, queue_key: Any, item: PairItem, queued_at: float) -> None:
+        key = _rig_key(queue_key)
+        rig = self.rig_of[key]
+        received_at = item.received_at
+        calibrated_in_frames = all(isinstance(first, Frame) and first.camera_model is not None
+                                   for _, first, _ in item.frames)
+        if not calibrated_in_frames and self._held_for_calibration(queue_key, item, rig.cameras,
+                                                                   inputs=len(item.frames)):
+            return
+        frames: list[tuple[Frame, MaskResult]] = []
+        for camera, first, second in item.frames:
+            if isinstance(first, Frame):
+                frame, mask = first, second
+            else:
+                try:
+                    image = decode_compressed(first) if isinstance(first, CompressedImage) else decode_image(first)
+                    mask_array = decode_image(second)
+                except ImageEncodingError as exc:
+                    self._reject(key, f"{camera}: {exc}", inputs=len(item.frames))
+                    return
+                frame = Frame.from_header(camera, image, first.header, encoding=getattr(first, "encoding", ""))
+                mask = MaskResult(mask=mask_array, probability=None, seconds=0.0)
+            if frame.camera_model is None and camera in self.camera_models:
+                frame = dataclasses.replace(frame, camera_model=self.camera_models[camera])
+            frames.append((frame, mask))
+        failed_before = self.runner.counts.failed[key]
+        done = None
+        for frame, mask in frames:
+            done = self.runner.offer(frame, {"masks": mask})
+        if self.runner.counts.failed[key] > failed_before:
+            self._fail(key, self.runner.counts.last_error.get(key, ""), inputs=len(item.frames))
             return
         if done is None:
             return
@@ -325,61 +568,101 @@ class CausticStereoNode(_StereoNodeBase):
         if self.settings.publish_features_image and "features" in done.results:
             features = done.results["features"].value
             picture = draw_features(done.pair.left.image, features.left_uv, matched=np.isfinite(features.right_uv[:, 0]))
-            outputs.append(Output(self.pair.namespace, "features_image", BGR8_IMAGE, picture, done.pair.stamp_ns,
+            outputs.append(Output(key, "features_image", BGR8_IMAGE, picture, done.pair.stamp_ns,
                                   done.pair.left.frame_id))
         self._publish(outputs)
-        self.stats.processed(time.monotonic(), time.monotonic() - received_at)
+        for stage in self.runner.stages(rig):
+            if isinstance(stage, OdometryStage):
+                self._watch_odometry(key, stage)
+        now = time.monotonic()
+        for _ in item.frames:
+            self.stats[key].processed(now, now - received_at)
 
     def _publish_diagnostics(self) -> None:
-        values = {"pairs": str(self.runner.counts.pairs[self.pair.namespace]),
-                  "pairs_failed": str(self.runner.counts.failed[self.pair.namespace]),
-                  "frames_unpaired": str(self.runner.unpaired(self.pair))}
-        for stage in self.runner.stages(self.pair):
-            for key, value in stage.summary().items():
-                values[f"{stage.name}.{key}"] = "" if value is None else (f"{value:.3f}" if isinstance(value, float)
-                                                                          else str(value))
-        array = DiagnosticArray(status=[self._status(values)])
+        statuses = []
+        for rig in self.rigs:
+            key = rig.namespace
+            with self._pair_lock:
+                waiting = sum(self._pairing[key].waiting(camera) for camera in rig.cameras) if not rig.is_mono else 0
+            values = {"cameras": " ".join(rig.cameras), "pairs": str(self.runner.counts.pairs[key]),
+                      "pairs_failed": str(self.runner.counts.failed[key]),
+                      "frames_unpaired": str(self.stats[key].snapshot(time.monotonic()).dropped_by_reason.get(
+                          "unpaired", 0) + self.runner.unpaired(rig)),
+                      "frames_waiting_for_partner": str(waiting),
+                      "pairs_waiting": str(self._queues.pending(_queue_key(key))),
+                      "time_jumps": str(self.time_jumps(rig))}
+            for stage in self.runner.stages(rig):
+                values.update(_summary_values(stage.name, stage.summary()))
+                if isinstance(stage, OdometryStage):
+                    values["odometry.state"] = stage.counts.last_state
+                    values["odometry.failure"] = stage.counts.last_failure
+            statuses.append(self._status(rig, values))
+        array = DiagnosticArray(status=statuses)
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_publisher.publish(array)
 
 
 class CausticOdometryNode(_StereoNodeBase):
-    """Stereo odometry on ``<rig>/features`` messages (from ``caustic_feature_node``)."""
+    """Stereo odometry on ``<rig>/features`` messages (from ``caustic_feature_node``), per stereo rig."""
 
     def __init__(self, *, node_name: str = ODOMETRY_NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         settings = self.settings
-        self.stage = OdometryStage(self.pair.namespace, settings.odometry, odom_frame=settings.odom_frame)
-        self.create_subscription(PointCloud, f"{self.pair.namespace}/features", self._on_features,
-                                 _reliable(max(10, settings.qos_depth)))
+        stereo = [rig for rig in self.rigs if not rig.is_mono]
+        for rig in self.rigs:
+            if rig.is_mono:
+                self.get_logger().warning(f"{rig.left}: a single camera has no stereo odometry: skipped")
+        if not stereo:
+            msg = f"the odometry needs a stereo rig, and none is among the cameras {', '.join(self.names)}"
+            raise ConfigError(msg)
+        self._use_rigs(stereo)
+        self.stages = {rig.namespace: OdometryStage(rig.namespace, settings.odometry, odom_frame=settings.odom_frame)
+                       for rig in self.rigs}
+        for rig in self.rigs:
+            self.create_subscription(PointCloud, f"{rig.namespace}/features",
+                                     lambda msg, key=rig.namespace: self._on_features(key, msg),
+                                     _reliable(max(10, settings.qos_depth)))
+            for name, kind in self.stages[rig.namespace].outputs().items():
+                self._advertise(f"{rig.namespace}/{name}", kind)
         self._qos_timer = self.create_timer(QOS_REFRESH_S, lambda: self._refresh(self._info_inputs))
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         self._tf = _tf_broadcaster(self)
-        self._start_worker(FrameQueues(["features"], size=settings.queue_size, max_latency_s=settings.max_latency_s,
-                                       on_drop=lambda camera, reason, now: self.stats.dropped(now, late=reason == LATE)),
+        self._start_worker(FrameQueues([_queue_key(rig.namespace) for rig in self.rigs], size=settings.queue_size,
+                                       max_latency_s=settings.max_latency_s,
+                                       on_drop=lambda key, reason, now: self._dropped(_rig_key(key), reason, 1, now)),
                            self._process)
-        self.get_logger().info(f"odometry on {self.pair.namespace}/features -> {self.pair.namespace}/odometry"
-                               + ("" if self._tf else " (tf2 not importable: no odom -> camera transform)"))
+        for rig in self.rigs:
+            self.get_logger().info(f"odometry on {rig.namespace}/features -> {rig.namespace}/odometry"
+                                   + ("" if self._tf else " (tf2 not importable: no odom -> camera transform)"))
 
-    def _on_features(self, msg: PointCloud) -> None:
-        self.stats.received(time.monotonic())
-        self._queues.put("features", msg, time.monotonic())
+    @property
+    def stage(self) -> OdometryStage:
+        """The first rig's stage (a node of one rig, as it is mostly run)."""
+        return self.stages[self.rigs[0].namespace]
 
-    def _process(self, key: str, msg: PointCloud, received_at: float) -> None:
-        if self._held_for_calibration(key, msg, (self.pair.left, self.pair.right)):
+    def _on_features(self, key: str, msg: PointCloud) -> None:
+        self.stats[key].received(time.monotonic())
+        self._queues.put(_queue_key(key), msg, time.monotonic())
+
+    def _process(self, queue_key: Any, msg: PointCloud, received_at: float) -> None:
+        key = _rig_key(queue_key)
+        rig = self.rig_of[key]
+        if self._held_for_calibration(queue_key, msg, rig.cameras):
             return
+        stage = self.stages[key]
         try:
             ids, left_uv, right_uv = stereo_points_from_cloud(msg)
-            result = self.stage.update(_stamp_ns(msg.header), msg.header.frame_id, ids, left_uv, right_uv,
-                                       (self.pair.left, self.camera_models.get(self.pair.left)),
-                                       (self.pair.right, self.camera_models.get(self.pair.right)))
+            result = stage.update(_stamp_ns(msg.header), msg.header.frame_id, ids, left_uv, right_uv,
+                                  (rig.left, self.camera_models.get(rig.left)),
+                                  (rig.right, self.camera_models.get(rig.right)))
         except GeometryError as exc:
-            self._reject(str(exc))
+            self._reject(key, str(exc))
             return
         self._publish(result.outputs)
         if self._tf is not None:
             self._broadcast(result.outputs[0])
-        self.stats.processed(time.monotonic(), time.monotonic() - received_at)
+        self._watch_odometry(key, stage)
+        self.stats[key].processed(time.monotonic(), time.monotonic() - received_at)
 
     def _broadcast(self, output: Output) -> None:
         from geometry_msgs.msg import TransformStamped
@@ -395,11 +678,14 @@ class CausticOdometryNode(_StereoNodeBase):
         self._tf.sendTransform(transform)
 
     def _publish_diagnostics(self) -> None:
-        values = {f"odometry.{k}": "" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
-                  for k, v in self.stage.summary().items()}
-        values["odometry.state"] = self.stage.counts.last_state
-        values["odometry.failure"] = self.stage.counts.last_failure
-        array = DiagnosticArray(status=[self._status(values)])
+        statuses = []
+        for rig in self.rigs:
+            stage = self.stages[rig.namespace]
+            values = _summary_values("odometry", stage.summary())
+            values["odometry.state"] = stage.counts.last_state
+            values["odometry.failure"] = stage.counts.last_failure
+            statuses.append(self._status(rig, values))
+        array = DiagnosticArray(status=statuses)
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_publisher.publish(array)
 
@@ -450,4 +736,3 @@ def odometry_main(args: list[str] | None = None) -> int:
     """``caustic_odometry_node [--ros-args ...]``."""
     return run_node(CausticOdometryNode, ODOMETRY_NODE_NAME, lambda: _usage(CausticOdometryNode, ODOMETRY_NODE_NAME),
                     args)
-

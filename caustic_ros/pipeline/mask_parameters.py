@@ -19,9 +19,12 @@ INPUT_TRANSPORTS = ("raw", "compressed")
 #: ``auto`` subscribes with what the topic's publishers offer, as rosbag2's recorder does.
 QOS_RELIABILITIES = ("auto", "reliable", "best_effort")
 
+#: The cameras a node takes without a ``cameras`` parameter: one stereo rig.
+CAMERAS_DEFAULT = ("/stereo/left", "/stereo/right")
+
 #: The node's own parameters, next to the mask stage's.
 NODE_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec("cameras", ["/stereo/left", "/stereo/right"],
+    ParameterSpec("cameras", list(CAMERAS_DEFAULT),
                   "camera namespaces; each gets <cam>/image_raw in and <cam>/caustic_mask out; a relative name "
                   "(front) resolves under the node's namespace", read_only=True),
     ParameterSpec("input_transport", "raw", "raw: <cam>/image_raw (sensor_msgs/Image); compressed: "
@@ -39,6 +42,10 @@ NODE_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "dropped (1 = only the newest frame is kept)", 1, 100, read_only=True),
     ParameterSpec("max_latency_s", 0.5, "a frame that has waited longer than this for the mask stage is dropped "
                   "and counted, so that masks stay current when the stage falls behind", 0.01, 60.0),
+    ParameterSpec("workers", 0, "threads that mask frames, each camera's frames one at a time and in order, "
+                  "different cameras side by side; 0 = one per camera, at most the cores the process may use "
+                  "(with threads 0, each inference then gets the cores shared among the workers)", 0, 64,
+                  read_only=True),
     ParameterSpec("diagnostics_period", 1.0, "seconds between /diagnostics messages", 0.1, 60.0, read_only=True),
 )
 
@@ -60,6 +67,7 @@ class MaskNodeSettings:
     qos_depth: int
     queue_size: int
     max_latency_s: float
+    workers: int
     diagnostics_period: float
     mask: MaskConfig
 

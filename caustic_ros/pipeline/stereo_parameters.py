@@ -17,11 +17,15 @@ from caustic_ros.core.features import DETECTORS, FeatureConfig
 from caustic_ros.core.rectification import GEOMETRIES
 from caustic_ros.core.stereo_odometry import StereoOdometryConfig
 from caustic_ros.errors import ConfigError
-from caustic_ros.pipeline.mask_parameters import INPUT_TRANSPORTS, QOS_RELIABILITIES, is_camera_name
+from caustic_ros.pipeline.mask_parameters import CAMERAS_DEFAULT, INPUT_TRANSPORTS, QOS_RELIABILITIES, is_camera_name
 from caustic_ros.pipeline.correct_stage import CORRECT_CAMERAS, KeyframeSchedule
 from caustic_ros.pipeline.parameter_table import ParameterSpec, check_values
 
 STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("cameras", list(CAMERAS_DEFAULT), "camera namespaces, as caustic_mask_node takes them; where given "
+                  "(a params file, -p), the rigs among them: left_camera + right_camera when both are listed, each "
+                  "<x>/left with its <x>/right, and every other camera on its own (<cam>/features, no odometry); "
+                  "not given: the rig left_camera + right_camera", read_only=True),
     ParameterSpec("left_camera", "/stereo/left", "the rig's left camera namespace (<cam>/image_raw, "
                   "<cam>/caustic_mask and <cam>/camera_info in); a relative name resolves under the node's namespace",
                   read_only=True),
@@ -38,9 +42,10 @@ STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "queue size)", 1, 100, read_only=True),
     ParameterSpec("sync_slop_s", 0.01, "largest stamp difference of a left and right image of one pair "
                   "(message_filters' slop)", 0.0, 1.0, read_only=True),
-    ParameterSpec("queue_size", 4, "stereo pairs waiting for the stages; a full queue drops its oldest", 1, 100,
-                  read_only=True),
-    ParameterSpec("max_latency_s", 0.5, "a pair that waited longer than this is dropped and counted", 0.01, 60.0),
+    ParameterSpec("queue_size", 4, "stereo pairs (frames of a single camera) waiting for the stages, per rig; a "
+                  "full queue drops its oldest pair, counted", 1, 100, read_only=True),
+    ParameterSpec("max_latency_s", 0.5, "a pair received (its later frame) longer ago than this when its turn comes "
+                  "is dropped and counted", 0.01, 60.0),
     ParameterSpec("feature_detector", FeatureConfig.detector, "detector of new features", choices=DETECTORS,
                   read_only=True),
     ParameterSpec("max_features", FeatureConfig.max_features, "most features per left image", 10, 5000,
@@ -90,10 +95,17 @@ STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 
 
+#: The entries of :data:`STEREO_NODE_PARAMETERS` that a single camera's features take (the
+#: others are about a rig's two views, its odometry or its correction).
+SINGLE_CAMERA_PARAMETERS = ("feature_detector", "max_features", "feature_margin_scale", "feature_normalise",
+                            "feature_flatten", "publish_features_image")
+
+
 @dataclasses.dataclass(frozen=True)
 class StereoSettings:
     """Validated values of :data:`STEREO_NODE_PARAMETERS`."""
 
+    cameras: tuple[str, ...]
     left_camera: str
     right_camera: str
     rig_namespace: str
@@ -119,6 +131,13 @@ def stereo_settings(values: dict[str, Any]) -> StereoSettings:
         ConfigError: the first value that does not fit, in the table's words.
     """
     checked = check_values(STEREO_NODE_PARAMETERS, values)
+    # A trailing slash names the same namespace (the params-file reader writes them without).
+    checked["cameras"] = tuple(camera.rstrip("/") if camera != "/" else camera for camera in checked["cameras"])
+    bad = [camera for camera in checked["cameras"] if not is_camera_name(camera)]
+    if not checked["cameras"] or bad or len(set(checked["cameras"])) != len(checked["cameras"]):
+        msg = (f"cameras must be distinct camera namespaces like /stereo/left (absolute) or front (relative to the "
+               f"node's namespace), got {list(checked['cameras'])}")
+        raise ConfigError(msg)
     for name in ("left_camera", "right_camera"):
         if not is_camera_name(checked[name]):
             msg = f"{name} must be a camera namespace like /stereo/left, got {checked[name]!r}"

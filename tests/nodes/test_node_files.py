@@ -30,9 +30,16 @@ def test_parameter_files_set_every_node_parameter_to_a_valid_value(path: Path) -
     document = yaml.safe_load(path.read_text())
     assert list(document) == ["/**"]  # applies under any namespace and node name
     values = document["/**"]["ros__parameters"]
-    from caustic_ros.pipeline.stereo_parameters import STEREO_NODE_PARAMETERS, stereo_settings
+    from caustic_ros.pipeline.stereo_parameters import (
+        SINGLE_CAMERA_PARAMETERS,
+        STEREO_NODE_PARAMETERS,
+        stereo_settings,
+    )
 
-    tables = MASK_NODE_PARAMETERS + (STEREO_NODE_PARAMETERS if path.name.startswith("stereo") else ())
+    # A single camera's file sets what its features take; a rig's, everything.
+    stereo_table = (STEREO_NODE_PARAMETERS if path.name.startswith("stereo")
+                    else tuple(spec for spec in STEREO_NODE_PARAMETERS if spec.name in SINGLE_CAMERA_PARAMETERS))
+    tables = MASK_NODE_PARAMETERS + stereo_table
     assert set(values) == {spec.name for spec in tables}
     for spec in tables:
         assert type(values[spec.name]) is type(spec.default), spec.name  # ROS refuses type changes
