@@ -117,6 +117,25 @@ def test_frame_stats_count_and_warn_about_recent_trouble() -> None:
     assert stats.snapshot(20.0).rejected == 1
 
 
+def test_frame_stats_count_drops_by_reason_and_warn_of_notices_while_they_are_recent() -> None:
+    stats = FrameStats(window_s=5.0)
+    stats.received(0.0)
+    stats.processed(0.1, 0.1)
+    stats.dropped(0.2, reason="unpaired")
+    stats.dropped(0.3, reason="unpaired")
+    stats.dropped(0.4, late=True)
+    snap = stats.snapshot(0.5)
+    assert snap.dropped_by_reason == {"unpaired": 2, "late": 1} and snap.dropped == 3 and snap.dropped_late == 1
+    assert snap.level == LEVEL_WARN and "3 dropped" in snap.summary
+    stats.received(10.0)
+    stats.processed(10.1, 0.1)
+    assert stats.snapshot(10.2).level == LEVEL_OK  # the drops are out of the window
+    stats.notice(10.2, "time jumped back by 9.8 s")
+    snap = stats.snapshot(10.3)
+    assert (snap.level, snap.summary) == (LEVEL_WARN, "time jumped back by 9.8 s")
+    assert stats.snapshot(16.0).recent_notice == ""
+
+
 def test_the_shipped_fastdds_profile_is_applied_unless_the_user_chose_one(tmp_path: Path) -> None:
     shipped = shipped_profile_path()
     assert shipped is not None and shipped.name == "fastdds_profile.xml"
