@@ -15,7 +15,10 @@ Measures on this machine, single process:
   masks, features and odometry (``--no-stages`` skips them);
 - the keyframe corrector: one keyframe corrected from one source at each size
   (``--no-correction`` skips it);
-- the live node over DDS, one run per driver QoS pairing (``nodes/stream_bench.py``).
+- the live node over DDS, one run per driver QoS pairing (``nodes/stream_bench.py``);
+- the whole live chain: ``caustic-ros run`` (masks, features, odometry) fed rendered 640x480
+  stereo pairs with camera_info by a driver process, pairs answered, latency and drops by
+  reason (``nodes/chain_bench.py``; ``--chain-only`` runs just this).
 
 The measurements live in :mod:`caustic_ros.evaluation.benchmarks`,
 :mod:`caustic_ros.evaluation.stage_benchmarks` and
@@ -57,14 +60,43 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="skip the live node runs (frame loss per QoS pairing, latency and memory over DDS)")
     parser.add_argument("--live-seconds", type=float, default=8.0, help="seconds each live pairing streams")
     parser.add_argument("--live-rate", type=float, default=10.0, help="stereo frames per second of the live runs")
+    parser.add_argument("--no-chain", action="store_true",
+                        help="skip the live chain load test (caustic-ros run fed a stereo driver over DDS)")
+    parser.add_argument("--chain-only", action="store_true", help="run only the live chain load test")
+    parser.add_argument("--chain-rates", type=_rates, default=[10.0], metavar="HZ[,HZ...]",
+                        help="stereo pairs per second of the chain runs (default 10)")
+    parser.add_argument("--chain-pairs", type=int, default=50, help="stereo pairs the driver sends per pass")
+    parser.add_argument("--chain-passes", type=int, default=1,
+                        help="passes of the dive; each after the first starts its stamps over (a bag in a loop)")
+    parser.add_argument("--chain-threads", type=int, default=0,
+                        help="the chain's onnxruntime threads parameter (0: its default, the cores shared among the "
+                             "mask workers)")
+    parser.add_argument("--chain-size", type=image_sizes, default=[(640, 480)], metavar="WxH",
+                        help="frame size of the chain runs")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     parser.set_defaults(func=run)
+
+
+def _rates(text: str) -> list[float]:
+    try:
+        rates = [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        rates = []
+    if not rates or any(not rate > 0 for rate in rates):
+        msg = f"rates must be a comma-separated list of positive numbers, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return rates
 
 
 def run(args: argparse.Namespace) -> int:
     from caustic_ros.evaluation.benchmarks import GemmYardstick, MaskStageBench, replay_throughput
 
     results: dict[str, object] = {}
+    if args.chain_only:
+        results["live_chain"] = _live_chain(args)
+        if args.json:
+            args.json.write_text(json.dumps(results, indent=2))
+        return 0
     gemm = GemmYardstick.measure()
     results["matmul_gflops"] = gemm.gflops
     _print_lines(gemm.lines())
@@ -90,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
         results["correction"] = _correction(args)
     if not args.no_live:
         results["live_node"] = _live_pairings(args, args.sizes)
+    if not args.no_chain:
+        results["live_chain"] = _live_chain(args)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     return 0
@@ -139,4 +173,33 @@ def _live_pairings(args: argparse.Namespace, sizes: list[tuple[int, int]]) -> li
                                                           "lost_in_transport": result.lost_in_transport})
     peak = max(row["peak_rss_mb"] for row in rows)
     print(f"  node peak RSS {peak:.0f} MB (target < 500 MB)")
+    return rows
+
+
+def _live_chain(args: argparse.Namespace) -> list[dict]:
+    """The whole chain live: stereo pairs from a driver process through ``caustic-ros run``, per rate and driver profile."""
+    import os
+    import tempfile
+
+    from caustic_ros.nodes.chain_bench import ChainCase, measure_chain, render_dive
+
+    ((width, height),) = args.chain_size[:1]
+    print(f"live chain (caustic-ros run: masks, features, odometry; the shipped model, threads "
+          f"{args.chain_threads or 'auto'}), {width}x{height} bgr8 stereo with camera_info from a driver in its own "
+          f"process, reliable; target >= 95 % of pairs answered at 10 Hz, p95 latency <= 250 ms; load now "
+          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores:")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for rate in args.chain_rates:
+            dive = None
+            for profile in (False, True):
+                case = ChainCase(width=width, height=height, rate_hz=rate, pairs=args.chain_pairs,
+                                 passes=args.chain_passes, driver_profile=profile, model_path=args.model,
+                                 threads=args.chain_threads)
+                if dive is None:
+                    dive = render_dive(case, Path(tmp) / f"dive_{rate:g}.npz")
+                result = measure_chain(case, dive=dive)
+                for line in result.lines():
+                    print(f"  {line}")
+                rows.append(result.report())
     return rows
