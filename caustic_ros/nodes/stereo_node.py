@@ -166,8 +166,10 @@ class _StereoNodeBase(Node):
         self._diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._stopping = False
         self._worker: threading.Thread | None = None
-        #: Odometry stage counters seen so far, per rig, to warn of each loss, re-initialisation and reset.
-        self._odometry_seen: dict[str, tuple[int, int, int]] = {}
+        #: Odometry stage counters seen so far, per rig, to warn of each loss, re-initialisation,
+        #: degenerate frame and reset.
+        self._odometry_seen: dict[str, tuple[int, int, int, int]] = {}
+        self._notices_logged: dict[tuple[str, str], float] = {}
 
     def _use_rigs(self, rigs: Sequence[CameraPair]) -> None:
         """Subscribe the camera_info of every camera of ``rigs`` and count per rig."""
@@ -297,9 +299,19 @@ class _StereoNodeBase(Node):
         by_reason = self.stats[key].snapshot(time.monotonic()).dropped_by_reason
         return {reason: by_reason.get(reason, 0) for reason in DROP_REASONS}
 
-    def _notice(self, key: str, text: str) -> None:
-        """Warn of something that lost nothing but that the user must hear of (status WARN a while)."""
-        self.stats[key].notice(time.monotonic(), text)
+    def _notice(self, key: str, text: str, kind: str = "") -> None:
+        """Warn of something that lost nothing but that the user must hear of (status WARN a while).
+
+        With a ``kind``, the log line comes at most every :data:`LOG_THROTTLE_S` per rig and kind
+        (the status says each); without, every time (a jump back in time is said once per jump).
+        """
+        now = time.monotonic()
+        self.stats[key].notice(now, text)
+        if kind:
+            last = self._notices_logged.get((key, kind))
+            if last is not None and now - last < LOG_THROTTLE_S:
+                return
+            self._notices_logged[(key, kind)] = now
         self.get_logger().warning(f"{key or '/'}: {text}")
 
     def _reject(self, key: str, reason: str, inputs: int = 1) -> None:
@@ -319,8 +331,9 @@ class _StereoNodeBase(Node):
     def _watch_odometry(self, key: str, stage: Any) -> None:
         """Warn, with the reason, when the odometry loses its track, re-initialises or resets at a time jump."""
         counts = stage.counts
-        now = (counts.lost, counts.reinitialised, int(getattr(counts, "time_jumps", 0)))
-        before = self._odometry_seen.get(key, (0, 0, 0))
+        now = (counts.lost, counts.reinitialised, int(getattr(counts, "time_jumps", 0)),
+               int(getattr(counts, "degenerate", 0)))
+        before = self._odometry_seen.get(key, (0, 0, 0, 0))
         self._odometry_seen[key] = now
         if now[2] > before[2]:
             reason = getattr(counts, "last_time_jump", "")
@@ -328,10 +341,13 @@ class _StereoNodeBase(Node):
                               "and path from this pair on")
         if now[0] > before[0]:
             self._notice(key, f"odometry lost its track ({counts.last_failure or 'no reason given'}): the pose "
-                              "follows the last velocity, then holds")
+                              "follows the last velocity, then holds", kind="lost")
         if now[1] > before[1]:
             self._notice(key, f"odometry re-initialised after a lost track: a new map from this pair on "
-                              f"({now[1]} so far)")
+                              f"({now[1]} so far)", kind="reinitialised")
+        if now[3] > before[3]:
+            reason = getattr(counts, "last_degenerate_reason", "") or "no reason given"
+            self._notice(key, f"odometry on degenerate geometry ({reason}): its covariance inflated", kind="degenerate")
 
     def _status(self, rig: CameraPair, values: dict[str, str]) -> DiagnosticStatus:
         snap = self.stats[rig.namespace].snapshot(time.monotonic())
