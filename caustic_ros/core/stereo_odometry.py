@@ -15,8 +15,8 @@ match). The odometry
 4. checks how well the inliers constrain the pose (:mod:`caustic_ros.core.pose_degeneracy`):
    a degenerate fit (inliers in few image cells, bunched, or a near-singular fit) is
    reported, its covariance inflated by the spread's shortfall, and taken only where it
-   agrees with the constant-velocity prediction within its own and the motion model's
-   spread; the motion model learns nothing from it;
+   agrees with the constant-velocity prediction within its own and the prediction's
+   spread (else the frame is lost); the motion model learns nothing from it;
 5. checks the motion against the elapsed time and the speed bounds;
 6. makes the frame a keyframe when too few of the last keyframe's landmarks are still
    inliers, when the image has moved by more than the parallax bound, or when the last
@@ -109,7 +109,8 @@ class StereoOdometryConfig:
         window_keyframes: keyframes whose landmarks form the local map.
         degenerate_min_information: a fit is degenerate when, in some direction of the
             pose, it carries less than this share of the information its inliers would
-            give spread over the image (:mod:`caustic_ros.core.pose_degeneracy`).
+            give spread over the image (:mod:`caustic_ros.core.pose_degeneracy`); the
+            default, 1 %, is a standard deviation ten times a spread frame's.
         degenerate_min_cells: a fit is degenerate when its inliers lie in fewer cells of
             the 8x6 image grid; its covariance is inflated by ``min_cells / cells``.
         degenerate_min_hull_share: a fit is degenerate when its inliers' convex hull
@@ -117,9 +118,11 @@ class StereoOdometryConfig:
         motion_noise_frames: well-constrained frames whose innovations (fit minus
             constant-velocity prediction) the motion model's spread averages.
         motion_gate_chi2: a degenerate fit whose innovation's squared Mahalanobis distance
-            (against its own covariance plus the motion model's spread) exceeds this is
-            not taken; the default is the 99.9 % quantile of chi-square with 6 degrees of
-            freedom.
+            (against its own covariance plus the prediction's) exceeds this is not taken;
+            the default is the 99.9 % quantile of chi-square with 6 degrees of freedom.
+        max_acceleration_mps2, max_angular_acceleration_rad_s2: the motion model's spread
+            before any well-constrained frame has shown it: a constant-velocity prediction
+            over ``t`` seconds may miss by ``a t^2``.
         seed: seed of the RANSAC sampling (the odometry is deterministic).
     """
 
@@ -142,11 +145,13 @@ class StereoOdometryConfig:
     keyframe_parallax_px: float = 40.0
     keyframe_max_interval_s: float = 1.0
     window_keyframes: int = 5
-    degenerate_min_information: float = 0.1
+    degenerate_min_information: float = 0.01
     degenerate_min_cells: int = 12
     degenerate_min_hull_share: float = 0.1
     motion_noise_frames: int = 20
     motion_gate_chi2: float = 22.46
+    max_acceleration_mps2: float = 1.0
+    max_angular_acceleration_rad_s2: float = 2.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -171,7 +176,9 @@ class StereoOdometryConfig:
                     "max_epipolar_error_px": self.max_epipolar_error_px, "min_depth_m": self.min_depth_m,
                     "max_depth_m": self.max_depth_m, "max_speed_mps": self.max_speed_mps,
                     "max_angular_speed_rad_s": self.max_angular_speed_rad_s,
-                    "keyframe_parallax_px": self.keyframe_parallax_px, "motion_gate_chi2": self.motion_gate_chi2}
+                    "keyframe_parallax_px": self.keyframe_parallax_px, "motion_gate_chi2": self.motion_gate_chi2,
+                    "max_acceleration_mps2": self.max_acceleration_mps2,
+                    "max_angular_acceleration_rad_s2": self.max_angular_acceleration_rad_s2}
         for name, value in positive.items():
             if not _is_real(value) or not 0 < value < math.inf:
                 msg = f"{name} must be a finite number > 0, got {value!r}"
@@ -319,7 +326,7 @@ class StereoOdometry:
         self._good: _Motion | None = None
         self._lost = False
         # The motion model's spread per second squared, (6, 6) in the increment, and how
-        # many innovations it averages (see _agrees_with_motion).
+        # many innovations it averages (see _prediction_covariance).
         self._innovation_rate: np.ndarray | None = None
         self._innovation_samples = 0
 
@@ -476,11 +483,14 @@ class StereoOdometry:
         elapsed = frame.stamp_s - self._good.stamp_s
         constraint = self._constraint(frame, feature_index, fit, points_odom)
         degenerate = _degenerate_reason(constraint, config)
-        # A weak fit's covariance is the fit's, inflated by the spread's discount.
+        # Inliers in few cells rest on few parts of the scene, which a moving object or a
+        # shared error can move together: their covariance is inflated by the shortfall.
         increment_covariance = fit.covariance / max(constraint.spread, 1e-6)
         predicted_camera = invert_transform(predicted_pose)
         innovation = _increment(predicted_camera, fit.camera_T_odom)
-        if degenerate and not self._agrees_with_motion(innovation, increment_covariance, predicted_camera, elapsed):
+        if degenerate and not _agrees(innovation, increment_covariance
+                                      + self._prediction_covariance(predicted_camera, elapsed),
+                                      config.motion_gate_chi2):
             return None, _Failure.DEGENERATE_OFF_MOTION, tracked, degenerate
         pose = invert_transform(fit.camera_T_odom)
         translation, rotation = relative_motion(self._good.pose, pose)
@@ -530,37 +540,28 @@ class StereoOdometry:
                                left.width, left.height, min_cells=config.degenerate_min_cells,
                                min_hull_share=config.degenerate_min_hull_share)
 
-    def _agrees_with_motion(self, innovation: np.ndarray, covariance: np.ndarray, predicted: np.ndarray,
-                            elapsed: float) -> bool:
-        """Whether a fit's innovation is explained by its own covariance and the prediction's.
+    def _prediction_covariance(self, predicted: np.ndarray, elapsed: float) -> np.ndarray:
+        """``(6, 6)`` spread of the constant-velocity prediction about the truth, in the increment.
 
-        The chi-square test of the innovation (fit minus constant-velocity prediction, in
-        the increment) against its expected spread: the fit's covariance, the prediction's
-        (a constant-velocity step from the last two poses carries about ``4 + 1`` times the
-        last pose's covariance) and the motion model's spread over ``elapsed``. That spread
-        is learnt from the innovations per second of the last ``motion_noise_frames``
-        well-constrained frames (adaptive process noise, Mehra 1970), so it follows a
-        hovering rig as it follows a turning one; before there is any, the speed bounds
-        give it.
+        The last pose's covariance plus the motion model's spread over ``elapsed``: the
+        innovations (fit minus prediction) per second of the last ``motion_noise_frames``
+        well-constrained frames (adaptive process noise, Mehra 1970), so that it follows a
+        hovering rig as it follows a turning one; before any, what the acceleration bounds
+        let a constant-velocity prediction miss by (``a t^2``).
 
         Args:
-            innovation: ``(6,)`` increment from the prediction to the fit.
-            covariance: ``(6, 6)`` the fit's covariance in the increment.
             predicted: ``(4, 4)`` the predicted camera_T_odom.
             elapsed: seconds since the last good frame.
         """
         config = self._config
         assert self._good is not None
-        rate = self._innovation_rate
-        if rate is None:
-            rate = np.diag([config.max_speed_mps] * 3 + [config.max_angular_speed_rad_s] * 3) ** 2
+        if self._innovation_rate is not None:
+            motion = self._innovation_rate * elapsed**2
+        else:
+            motion = np.diag([config.max_acceleration_mps2 * elapsed**2] * 3
+                             + [config.max_angular_acceleration_rad_s2 * elapsed**2] * 3) ** 2
         from_odom = _block_rotation(predicted[:3, :3])
-        expected = covariance + 5.0 * (from_odom @ self._good.covariance @ from_odom.T) + rate * elapsed**2
-        try:
-            distance = float(innovation @ np.linalg.solve(expected, innovation))
-        except np.linalg.LinAlgError:
-            return False
-        return distance <= config.motion_gate_chi2
+        return from_odom @ self._good.covariance @ from_odom.T + motion
 
     def _learn_motion_noise(self, innovation: np.ndarray, elapsed: float) -> None:
         """Average a well-constrained frame's innovation ``(6,)`` per second into the motion model's spread."""
@@ -606,6 +607,14 @@ def _increment(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     phi = rotvec_from_rotation(end[:3, :3] @ start[:3, :3].T)
     rho = end[:3, 3] - rotation_from_rotvec(phi) @ start[:3, 3]
     return np.concatenate([rho, phi])
+
+
+def _agrees(innovation: np.ndarray, expected: np.ndarray, chi2: float) -> bool:
+    """The chi-square test of an innovation ``(6,)`` against its expected covariance ``(6, 6)``."""
+    try:
+        return float(innovation @ np.linalg.solve(expected, innovation)) <= chi2
+    except np.linalg.LinAlgError:
+        return False
 
 
 def _degenerate_reason(constraint: PoseConstraint, config: StereoOdometryConfig) -> str:

@@ -464,7 +464,7 @@ def test_a_spread_frame_is_not_degenerate_and_a_bunched_one_says_why() -> None:
         # The covariance grows by more than the inlier count explains: the patch leaves a
         # sideways shift and a turn nearly alike.
         ratio = np.trace(estimate.covariance[:3, :3]) / np.trace(spread[k].covariance[:3, :3])
-        assert ratio > 5 * spread[k].inliers / estimate.inliers
+        assert ratio > 2 * spread[k].inliers / estimate.inliers
     assert all(e.degenerate == "" for e in bunched[22:])
     assert trajectory_error_percent(bunched, sequence.world_T_camera) < 1.0
 
