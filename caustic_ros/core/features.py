@@ -20,11 +20,12 @@ Shi–Tomasi corners, with two additions that the synthetic world showed to matt
   the strongest of the whole image, so one high-contrast object on a weak seabed (a survey
   board on fine sand) takes the whole budget. Shi–Tomasi corners are measured against the
   strongest of their own cell instead (as ORB-SLAM's FAST thresholds are per cell), above
-  an absolute floor that the camera's noise alone does not reach, and the budget
+  an absolute floor that the camera's noise alone does not reach (both on the tracking
+  window's response, Shi and Tomasi's own criterion; a 3x3 block places them), and the budget
   (``max_features``, tracked and new together) is shared out emptiest cell first. Measured
   on a rendered sand seabed at a fifth of its contrast with one checkerboard in view
-  (640x480, noise 2 grey levels, JPEG 90): 24 features in 4 of 48 cells before, 250 in 48
-  after; a cell of flat silt stays empty (at most one noise corner over three noise seeds).
+  (640x480, noise 2 grey levels, JPEG 90): 24 features in 4 of 48 cells before, 250 in 46
+  to 47 of the 47 textured cells after, the cell of flat silt empty.
 
 Measured on the synthetic world (training families only: sand_ripples, pebbles, cobbles,
 flat_rock, mixed_bright, two scenes each; seagrass and boulders are held out), 640x480, a
@@ -119,8 +120,7 @@ _MAX_DISC_CHECK_PX = 16.0
 _MIN_FUNDAMENTAL_MATCHES = 8
 #: Share of pixels at which the sensor noise alone reaches the corner floor of the
 #: Shi–Tomasi detection: about three pixels in a 640x480 frame of pure noise, so that a
-#: cell without texture stays empty. (At 1e-4 a flat 80x80 cell of noise 2 grey levels
-#: kept one to four noise corners.)
+#: cell without texture stays empty.
 NOISE_CORNER_RATE = 1e-5
 #: Largest disparity searched by default, as a share of the image width: 160 px at 640,
 #: above the ~130 px of a 12 cm baseline at 0.5 m with a 70 degree lens.
@@ -518,7 +518,7 @@ def shi_tomasi_corners(grey: np.ndarray, allowed: np.ndarray | None, *, max_corn
 
 
 def shi_tomasi_cell_corners(grey: np.ndarray, allowed: np.ndarray | None, *, grid: tuple[int, int],
-                            quality_level: float, min_distance_px: float, block_size: int,
+                            quality_level: float, min_distance_px: float, block_size: int, window_px: int,
                             floor: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
                             ) -> tuple[np.ndarray, np.ndarray]:
     """Shi–Tomasi corners with a threshold per grid cell and an absolute floor.
@@ -528,9 +528,14 @@ def shi_tomasi_cell_corners(grey: np.ndarray, allowed: np.ndarray | None, *, gri
     raises the bar above every corner of the seabed around it. Here each cell's corners
     are measured against that cell's own strongest, as ORB-SLAM detects FAST corners per
     cell with a threshold of their own; the floor keeps a cell without usable texture
-    empty instead of filling it with the strongest of its noise. Corners are kept
-    ``min_distance_px`` apart strongest first, as goodFeaturesToTrack keeps them, across
-    cell borders too.
+    empty instead of filling it with the strongest of its noise.
+
+    Corners are the pixels whose smaller structure-tensor eigenvalue over ``block_size``
+    (``cv2.cornerMinEigenVal``) is the largest within ``min_distance_px`` (a square
+    neighbourhood): a small block places them where the texture turns. How good a corner
+    is for tracking is Shi and Tomasi's own criterion, the smaller eigenvalue over the
+    tracking window (``window_px``): the cells' thresholds, the floor and the order are
+    that response.
 
     Args:
         grey: ``(H, W) uint8``.
@@ -538,55 +543,51 @@ def shi_tomasi_cell_corners(grey: np.ndarray, allowed: np.ndarray | None, *, gri
         grid: ``(columns, rows)`` of the cells.
         quality_level: share of its cell's strongest corner a corner must reach.
         min_distance_px: least distance between two corners.
-        block_size: the structure tensor's window, as OpenCV's.
-        floor: ``floor(rows, columns)`` gives the least response ``(N,)`` a corner at
-            those pixels must have, or None for no floor.
+        block_size: the structure tensor's window that places corners, as OpenCV's.
+        window_px: the tracking window that judges them.
+        floor: ``floor(rows, columns)`` gives the least window response ``(N,)`` a corner
+            at those pixels must have, or None for no floor.
 
     Returns:
-        ``(N, 2) float32`` corner positions and ``(N,) float32`` their responses (the
-        smaller structure-tensor eigenvalue, ``cv2.cornerMinEigenVal``), strongest first.
+        ``(N, 2) float32`` corner positions and ``(N,) float32`` their window responses
+        (in OpenCV's units for uint8 images: mean squared gradient / 255^2), strongest first.
     """
-    response = cv2.cornerMinEigenVal(grey, block_size, ksize=3)
-    strongest = cv2.minMaxLoc(response, allowed)[1]
-    if not strongest > 0.0:
+    placing = cv2.cornerMinEigenVal(grey, block_size, ksize=3)
+    if allowed is not None:
+        placing[allowed == 0] = 0.0
+    reach = max(1, int(math.floor(min_distance_px)))
+    neighbourhood = cv2.dilate(placing, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
+    rows, columns = np.nonzero((placing >= neighbourhood) & (placing > 0.0))
+    if len(rows) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+    values = cv2.cornerMinEigenVal(grey, window_px, ksize=3)[rows, columns]
+    if floor is not None:
+        above = values >= floor(rows, columns)
+        rows, columns, values = rows[above], columns[above], values[above]
     height, width = grey.shape
     grid_cols, grid_rows = grid
-    # goodFeaturesToTrack does the spacing; its own threshold is set below every cell's
-    # (the weakest corner any cell could keep), the cells' and the floor are applied after.
-    lowest = strongest
-    if floor is not None:
-        rows, columns = np.mgrid[0:height:8, 0:width:8]
-        lowest = float(floor(rows.ravel(), columns.ravel()).min())
-    # Half of it: the floor was sampled on a coarse grid of pixels, not at every one.
-    level = min(quality_level, max(0.5 * lowest / strongest, 1e-6))
-    corners = cv2.goodFeaturesToTrack(grey, 0, level, min_distance_px, mask=allowed, blockSize=block_size)
-    if corners is None:
-        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
-    points = corners.reshape(-1, 2).astype(np.float32)
-    columns = np.clip(np.rint(points[:, 0]).astype(np.intp), 0, width - 1)
-    rows = np.clip(np.rint(points[:, 1]).astype(np.intp), 0, height - 1)
-    values = response[rows, columns]
-    keep = np.ones(len(points), bool) if floor is None else values >= floor(rows, columns)
     cells = (rows * grid_rows // height) * grid_cols + columns * grid_cols // width
-    cell_strongest = np.zeros(grid_cols * grid_rows, np.float32)
-    np.maximum.at(cell_strongest, cells[keep], values[keep])
-    keep &= values >= np.float32(quality_level) * cell_strongest[cells]
-    order = np.flatnonzero(keep)[np.argsort(-values[keep], kind="stable")]
-    return points[order], values[order].astype(np.float32)
+    strongest = np.zeros(grid_cols * grid_rows, np.float32)
+    np.maximum.at(strongest, cells, values)
+    kept = values >= np.float32(quality_level) * strongest[cells]
+    rows, columns, values = rows[kept], columns[kept], values[kept]
+    order = np.argsort(-values, kind="stable")
+    points = np.column_stack([columns[order], rows[order]]).astype(np.float32)
+    return points, values[order].astype(np.float32)
 
 
 @functools.lru_cache(maxsize=8)
 def noise_response_quantile(block_size: int, rate: float = NOISE_CORNER_RATE) -> float:
-    """The corner response that white noise of unit standard deviation exceeds at a share
-    ``rate`` of its pixels (``cv2.cornerMinEigenVal``, 3x3 Sobel, in the units of a float
-    image: multiply by the noise variance and divide by 255^2 for a uint8 image).
+    """The corner response over ``block_size`` that white noise of unit standard deviation
+    exceeds at a share ``rate`` of its pixels (``cv2.cornerMinEigenVal``, 3x3 Sobel, in the
+    units of a float image: multiply by the noise variance and divide by 255^2 for a uint8
+    image).
 
     Measured once on a seeded noise image: the distribution has no closed form
     (the smaller eigenvalue of a correlated 2x2 scatter matrix), but it is the noise's,
     not a scene's.
     """
-    # A million pixels: ten above the quantile at the default rate, a stable estimate.
+    # A million pixels: the quantile at the default rate moves by a few per cent between seeds.
     noise = np.random.default_rng(0).standard_normal((1024, 1024)).astype(np.float32)
     margin = block_size + 2
     response = cv2.cornerMinEigenVal(noise, block_size, ksize=3)[margin:-margin, margin:-margin].ravel()
@@ -803,13 +804,17 @@ def _shi_tomasi(prepared: PreparedImage, config: FeatureConfig,
     floor = None
     if config.noise_std_grey > 0:
         # The floor is what the camera's noise alone reaches (at a share NOISE_CORNER_RATE
-        # of its pixels), not a share of any scene's corners: the response of a
-        # corner is the smaller eigenvalue of the gradients' scatter, which for noise of
-        # standard deviation s is s^2 times that of unit noise. A cell whose strongest
-        # corner stays below it has no texture that a 3x3 block can tell from noise, and
-        # stays empty however weak its neighbours are. The noise is the pixel's, after the
-        # normalisation scaled it (a dark local mean amplifies noise and texture alike).
-        unit = noise_response_quantile(block) / 255.0**2
+        # of its pixels), not a share of any scene's corners. It is put on the tracking
+        # window's response (the smaller eigenvalue of its gradients' scatter), which for
+        # noise of standard deviation s is s^2 times that of unit noise: a window below it
+        # holds no texture that Lucas–Kanade could tell from noise, and a cell without such
+        # windows stays empty however weak its neighbours are. (The placing block's own
+        # response would be a poor judge: over 3x3 pixels noise reaches 8 times its mean,
+        # and a floor there empties cells of weak seabed whose windows stand clear of
+        # the noise.) The noise is the
+        # pixel's, after the normalisation scaled it (a dark local mean amplifies noise and
+        # texture alike).
+        unit = noise_response_quantile(config.klt_window_px) / 255.0**2
 
         def floor(rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
             noise = prepared.noise_std(rows, columns, config.noise_std_grey)
@@ -817,7 +822,7 @@ def _shi_tomasi(prepared: PreparedImage, config: FeatureConfig,
 
     return shi_tomasi_cell_corners(prepared.grey, allowed, grid=(config.grid_cols, config.grid_rows),
                                    quality_level=config.quality_level, min_distance_px=config.min_distance_px,
-                                   block_size=block, floor=floor)
+                                   block_size=block, window_px=config.klt_window_px, floor=floor)
 
 
 def _farther_than(distance: np.ndarray | None, limit: float) -> np.ndarray | None:

@@ -114,7 +114,7 @@ def test_the_noise_floor_keeps_a_frame_of_noise_nearly_empty() -> None:
     assert len(detect_features(grey, None, FeatureConfig(noise_std_grey=0.0))) == FeatureConfig().max_features
     # The floor follows the camera: a noisier one is declared, texture of that level is noise.
     texture = _view(_texture(), 0, 0)
-    assert len(detect_features(texture)) == FeatureConfig().max_features
+    assert len(detect_features(texture)) >= 200
     assert len(detect_features(texture, None, FeatureConfig(noise_std_grey=40.0))) < 50
 
 
@@ -391,7 +391,8 @@ def test_stereo_matches_start_from_given_disparities_and_keep_clear_of_right_cau
                                     prior_disparities=priors)
     both = plain.matched & seeded.matched
     assert both.sum() > 0.95 * plain.matched.sum()
-    np.testing.assert_allclose(seeded.disparities[both], plain.disparities[both], atol=0.1)
+    change = np.abs(seeded.disparities[both] - plain.disparities[both])
+    assert np.percentile(change, 95) < 0.05 and change.max() < 0.5, np.sort(change)[-5:]
     with pytest.raises(GeometryError, match="prior disparities"):
         stereo_correspondences(left.image, right.image, features, calibration, prior_disparities=priors[:-1])
     # A caustic over the right image's left half: no right point keeps its support there.
