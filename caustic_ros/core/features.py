@@ -136,8 +136,8 @@ class FeatureConfig:
             together (a true cap).
         grid_cols, grid_rows: bucketing grid. Shi–Tomasi corners are detected per cell,
             each cell with its own threshold; the budget is shared out by filling the
-            emptiest cells first (a cell at ``per_cell`` features takes more only once
-            every cell with texture left has as many), strongest first within a cell.
+            emptiest cells first (a cell takes one more only once every cell with
+            candidates left holds as many), strongest first within a cell.
         margin_scale: share of the detector's descriptor support radius
             (:data:`SUPPORT_PER_SIZE`, or the KLT window's half-diagonal) that must be free
             of caustic pixels around a feature; 0 = only the feature's own pixel.
@@ -242,11 +242,6 @@ class FeatureConfig:
         for ok, msg in checks:
             if not ok:
                 raise ConfigError(msg)
-
-    @property
-    def per_cell(self) -> int:
-        """Features every cell is filled to before any cell takes more."""
-        return math.ceil(self.max_features / (self.grid_cols * self.grid_rows))
 
     def max_disparity_for(self, width: int) -> float:
         """Largest disparity searched in images ``width`` pixels wide."""

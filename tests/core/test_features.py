@@ -463,3 +463,28 @@ def test_a_track_that_leaves_the_frame_pairs_epipolar_geometry_is_dropped() -> N
     assert not keep[7] and keep.sum() >= 57
     few = consistent_with_one_motion(before[:8], after[:8], np.ones(8, bool), 1.0)
     assert few.all()  # too few tracks to fit a fundamental matrix: nothing is judged
+
+
+@pytest.mark.parametrize("model", ["plumb_bob", "equidistant"])
+def test_rectified_pixels_map_back_to_the_raw_pixels_they_came_from(model: str) -> None:
+    from caustic_ros.core.camera_model import CameraModel
+    from caustic_ros.core.stereo_features import _raw_from_rectified, _rectified
+
+    angle = np.deg2rad(4.0)  # a rig's rectification turns each camera a little
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(angle), -np.sin(angle)], [0.0, np.sin(angle), np.cos(angle)]])
+    k = np.array([[230.0, 0.0, 161.0], [0.0, 231.0, 118.0], [0.0, 0.0, 1.0]])
+    distortion = (-0.05, 0.01, 0.001, -0.002, 0.0) if model == "plumb_bob" else (0.02, -0.01, 0.003, 0.0)
+    projection = np.hstack([np.array([[220.0, 0.0, 158.0], [0.0, 220.0, 122.0], [0.0, 0.0, 1.0]]), np.zeros((3, 1))])
+    camera = CameraModel.create(WIDTH, HEIGHT, k, distortion, rotation, projection, distortion_model=model)
+    raw = np.random.default_rng(8).uniform([20, 20], [WIDTH - 20, HEIGHT - 20], (200, 2))
+    rectified = camera.rectify_points(raw)
+    np.testing.assert_allclose(_raw_from_rectified(camera, rectified), raw, atol=1e-3)
+    # The rectified image shows at a rectified pixel what the raw image shows at its raw pixel.
+    image = _view(_texture(), 0, 0)
+    rectified_image = _rectified(image, camera, 8)
+    inside = (rectified[:, 0] > 2) & (rectified[:, 0] < WIDTH - 3) & (rectified[:, 1] > 2) & (rectified[:, 1] < HEIGHT - 3)
+    sampled = cv2.remap(rectified_image, (rectified[inside, 0] + 8).astype(np.float32).reshape(-1, 1),
+                        (rectified[inside, 1] + 8).astype(np.float32).reshape(-1, 1), cv2.INTER_LINEAR).ravel()
+    truth = cv2.remap(image, raw[inside, 0].astype(np.float32).reshape(-1, 1),
+                      raw[inside, 1].astype(np.float32).reshape(-1, 1), cv2.INTER_LINEAR).ravel()
+    assert np.median(np.abs(sampled.astype(float) - truth)) < 2.0
