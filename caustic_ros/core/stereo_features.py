@@ -25,10 +25,22 @@ the disparity is sought:
 
 Why a search and not Lucas–Kanade alone: KLT converges only within about a window of its
 start on its coarsest pyramid level, and the coarse levels of a fine seabed texture hold
-little to converge on. Measured on rendered flat seabeds (sand ripples and flat rock, 12 cm
-baseline, 640x480, 70 degree lens, true masks), KLT from the left point into the right
-image matched 47 % and 3 % of the left features at 0.5 m altitude (about 130 px of
-disparity), 74 % and 9 % at 0.75 m, 87 % and 48 % at 1 m.
+little to converge on. Measured on rendered flat seabeds (sand ripples and flat rock, two
+sequences each, 1 s at 10 Hz, 12 cm baseline, 640x480, 70 degree lens, true masks), share
+of the left features matched in the right image:
+
+==============  ==================  ==============  =========================
+altitude        largest disparity   KLT alone       row search (this module)
+==============  ==================  ==============  =========================
+0.5 m           125-160 px          8 %             76 % (worst sequence 74)
+0.75 m          83-96 px            20 %            84 % (82)
+1 m             62-68 px            35 %            86 % (84)
+1.5 / 2 / 3 m   44 / 32 / 21 px     77 / 81 / 80 %  87 / 87 / 86 % (83)
+==============  ==================  ==============  =========================
+
+Matches more than 1 px off the disparity the rendered depth gives: 4 % at 0.5 m (mostly
+1-2 px on the relief of a window: 0.2 % more than 3 px off), under 1 % from 0.75 m up. At
+0.5 m about a fifth of the left features see seabed the right camera does not.
 
 A disparity known beforehand (the odometry's prediction, a previous frame's depth) can be
 given per feature: the refinement starts there instead of at the block matcher's.
