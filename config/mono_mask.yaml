@@ -65,8 +65,9 @@
     #   qos_overrides./stereo/left/image_raw.subscription.reliability: best_effort
     # Read-only.
     qos_reliability: auto
-    # Keep-last depth of subscriptions and publishers (1..100). Read-only.
-    qos_depth: 5
+    # Keep-last depth of subscriptions and publishers (1..100): a second of a 10 Hz camera, so
+    # that frames the node takes late are dropped and counted rather than lost unseen. Read-only.
+    qos_depth: 10
     # Frames waiting per camera for the mask stage (1..100); a full queue drops its oldest.
     # 1 keeps only the newest frame. Read-only.
     queue_size: 8

@@ -62,8 +62,9 @@
     #   qos_overrides./stereo/left/image_raw.subscription.reliability: best_effort
     # Read-only.
     qos_reliability: auto
-    # Keep-last depth of subscriptions and publishers (1..100). Read-only.
-    qos_depth: 5
+    # Keep-last depth of subscriptions and publishers (1..100): a second of a 10 Hz camera, so
+    # that frames the node takes late are dropped and counted rather than lost unseen. Read-only.
+    qos_depth: 10
     # Frames waiting per camera for the mask stage (1..100); a full queue drops its oldest.
     # 1 keeps only the newest frame. The stereo nodes read it as the pairs waiting per rig
     # for their stages (a pair is dropped whole, never half of it). Read-only.

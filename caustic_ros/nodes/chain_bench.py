@@ -30,8 +30,9 @@ from typing import Any
 CAMERAS = ("/stereo/left", "/stereo/right")
 #: Stamps of the first pass (s): a dive in the middle of a day's clock, as a bag's are.
 FIRST_STAMP_S = 5000.0
-#: Diagnostics keys that say why an input got no answer (summed over a node's statuses).
-_LOSS_KEYS = re.compile(r"(dropped|unpaired|rejected|failed|held|skipped)")
+#: Diagnostics counters of what the chain received and of what got no answer, and why.
+_LOSS_KEYS = re.compile(r"^(frames_received|inputs_received|frames_dropped_\w+|inputs_dropped_\w+|\w+_rejected|"
+                        r"\w+_failed)$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,6 +107,13 @@ class ChainResult:
     def answered_percent(self) -> float:
         return 100.0 * self.odometry / self.sent if self.sent else 0.0
 
+    @property
+    def lost_in_transport(self) -> int:
+        """Camera frames the driver published that the mask node never received."""
+        received = sum(counters.get("frames_received", 0) for name, counters in self.losses.items()
+                       if name.startswith("caustic_mask_node"))
+        return 2 * self.sent - received
+
     def lines(self) -> tuple[str, ...]:
         latency = ("n/a" if self.latency_median_ms is None else
                    f"median {self.latency_median_ms:.0f} ms, p95 {self.latency_p95_ms:.0f} ms, "
@@ -115,15 +123,18 @@ class ChainResult:
         lines = [f"{self.case.label}: {self.odometry}/{self.sent} pairs answered with odometry "
                  f"({self.answered_percent:.1f} %){passes}, {self.features} with features; latency {latency}; "
                  f"load {self.load[0]:.2f} before, {self.load[1]:.2f} after"]
+        lines.append(f"  frames lost in transport (published, never received): {self.lost_in_transport}")
         for name, counters in sorted(self.losses.items()):
-            shown = ", ".join(f"{key} {value}" for key, value in sorted(counters.items()) if value)
+            shown = ", ".join(f"{key} {value}" for key, value in sorted(counters.items())
+                              if value and not key.endswith("_received"))
             lines.append(f"  {name}: {shown or 'nothing dropped'}")
         if self.odometry_counts:
             lines.append("  odometry: " + ", ".join(f"{k} {v}" for k, v in sorted(self.odometry_counts.items())))
         return tuple(lines)
 
     def report(self) -> dict[str, Any]:
-        return dataclasses.asdict(self) | {"answered_percent": self.answered_percent, "label": self.case.label}
+        return dataclasses.asdict(self) | {"answered_percent": self.answered_percent, "label": self.case.label,
+                                           "lost_in_transport": self.lost_in_transport}
 
 
 def render_dive(case: ChainCase, path: Path) -> Path:

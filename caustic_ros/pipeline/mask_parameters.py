@@ -36,7 +36,9 @@ NODE_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "publishers offer (reliable if all are, else best effort) and follows them as they come and go; "
                   "reliable or best_effort force it (a per-topic qos_overrides.<topic>.subscription.reliability "
                   "wins over both)", choices=QOS_RELIABILITIES, read_only=True),
-    ParameterSpec("qos_depth", 5, "keep-last depth of image subscriptions and mask publishers", 1, 100,
+    ParameterSpec("qos_depth", 10, "keep-last depth of image subscriptions and mask publishers (a second of a "
+                  "10 Hz camera: frames the node takes late are dropped and counted, where frames pushed out of a "
+                  "shallower DDS history would be lost unseen)", 1, 100,
                   read_only=True),
     ParameterSpec("queue_size", 8, "frames waiting per camera for the mask stage; when full the oldest is "
                   "dropped (1 = only the newest frame is kept)", 1, 100, read_only=True),
