@@ -230,3 +230,55 @@ def test_a_single_camera_under_a_namespace_gets_its_features(how: str, peer: Any
     carried = [len(a.keys() & b.keys()) for a, b in zip(read, read[1:])]
     assert min(carried) >= 5, (carried, [len(frame) for frame in read])
     assert "features on /ns/front -> /ns/front/features" in log.read_text()  # and no odometry
+
+
+def test_the_feature_node_joins_masks_and_pairs_anew_when_the_stamps_start_over(
+        peer: Any, domain_id: int, tmp_path: Path, rendered_dive: Any) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import PointCloud
+
+    sequence, samples = rendered_dive
+    log = tmp_path / "feature.log"
+    process = start([*FEATURE_NODE, "--ros-args", *PATIENT], domain_id, log)
+    answers: list[tuple[int, int]] = []  # (pass, stamp)
+    diagnostics: list[Any] = []
+    current = [0]
+    peer.node.create_subscription(PointCloud, "/stereo/features", lambda m: answers.append((current[0], stamp(m))),
+                                  reliable_qos(10))
+    peer.node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, reliable_qos(10))
+    left = Camera(peer, LEFT, sequence.left_camera, masks=True)
+    right = Camera(peer, RIGHT, sequence.right_camera, masks=True)
+
+    def values() -> dict[str, str]:
+        found = latest_status(diagnostics, "caustic_feature_node")
+        return found[2] if found else {}
+
+    try:
+        assert peer.spin_until(lambda: left.connected() and right.connected() or process.poll() is not None, 40.0), \
+            log.read_text()
+        peer.spin_for(1.0)
+        # A simulator reset: the second pass has other frames under the first pass's stamps.
+        for pass_index, chosen in enumerate((samples[:5], samples[5:10])):
+            sent = []
+            for index, sample in enumerate(chosen):
+                stamp_ns = BASE_NS + int(round(samples[index].stamp_s * 1e9))
+                # The last left image of the first pass never gets its mask: it waits under a
+                # stamp the second pass brings again, and must not join that pass's mask.
+                left.send(sample.left, stamp_ns, mask=not (pass_index == 0 and index == len(chosen) - 1))
+                right.send(sample.right, stamp_ns)
+                sent.append(stamp_ns)
+                peer.spin_for(0.2)
+            expected = set(sent[:-1]) if pass_index == 0 else set(sent)
+            assert peer.spin_until(lambda: expected <= {s for p, s in answers if p == current[0]}, 20.0), \
+                (pass_index, answers, log.read_text())
+            current[0] += 1
+        # The old image and its old right partner were counted when the first pass ended, not joined.
+        assert peer.spin_until(lambda: values().get("inputs_processed") == str(2 * 9), 10.0), values()
+        final = values()
+        assert (final["inputs_dropped_no_mask"], final["inputs_dropped_unpaired"], final["time_jumps"]) == \
+            ("1", "1", "1"), final
+    finally:
+        stop(process)
+    assert len({s for p, s in answers if p == 1}) == 5
+    text = log.read_text()
+    assert len(re.findall(r"\[WARN\].*time jumped back", text)) == 1, text
