@@ -12,7 +12,7 @@ from caustic_ros.errors import ConfigError
 from caustic_ros.synth.dataset import write_image_dataset
 from caustic_ros.synth.render import render_frame
 from caustic_ros.synth.scene import evaluation_scene_config, sample_scene_config
-from caustic_ros.synth.seabed import EVALUATION_FAMILIES, SCENE_FAMILIES, SeabedSpec, build_seabed
+from caustic_ros.synth.seabed import EVALUATION_FAMILIES, KNOWN_FAMILIES, SCENE_FAMILIES, SeabedSpec, build_seabed
 from caustic_ros.evaluation.stereo_sequences import stereo_sequence
 
 SIZE = (320, 240)
@@ -46,7 +46,7 @@ def test_the_weak_seabed_is_low_contrast_with_one_strong_object_in_view(seed: in
     assert frame.mask.mean() > 0.02
 
 
-def test_training_families_are_as_they_were_and_texture_of_the_others_is_stronger() -> None:
+def test_the_weak_seabeds_texture_is_fainter_than_sand_and_its_object_lies_at_the_centre() -> None:
     weak = build_seabed(SeabedSpec("weak_seabed", seed=3, texels=256))
     sand = build_seabed(SeabedSpec("sand_ripples", seed=3, texels=256))
     def spread(albedo: np.ndarray) -> float:
@@ -61,6 +61,8 @@ def test_training_families_are_as_they_were_and_texture_of_the_others_is_stronge
 
 def test_the_training_world_never_draws_an_evaluation_family(tmp_path: Path) -> None:
     assert not set(EVALUATION_FAMILIES) & set(SCENE_FAMILIES)
+    # The training families keep their places, and so their seabeds' random streams.
+    assert KNOWN_FAMILIES[:len(SCENE_FAMILIES)] == SCENE_FAMILIES
     with pytest.raises(ConfigError, match="unknown scene family 'weak_seabed'"):
         sample_scene_config("weak_seabed", np.random.default_rng(0))
     with pytest.raises(ConfigError, match="unknown or no scene families"):
