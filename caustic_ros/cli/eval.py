@@ -264,6 +264,9 @@ def run(args: argparse.Namespace) -> int:
 
     width, height = args.size
     stereo = args.features or args.odometry or args.stereo_sweep
+    if (args.stress or args.stress_seconds is not None) and not (args.features or args.odometry):
+        msg = "--stress adds sequences to --features/--odometry: give either or both"
+        raise ConfigError(msg)
     if args.footage is not None:
         from caustic_ros.evaluation.footage_evaluation import FootageEvaluationConfig, evaluate_footage, write_examples
 

@@ -47,6 +47,10 @@ def test_eval_refuses_stereo_experiments_mixed_with_mask_ones_in_one_line(cli):
         "--cross-family on their own"]
     too_short = cli("eval", "--features", "--seconds", "0.2")
     assert too_short.returncode == 1 and "at least 1 s" in too_short.stderr
+    stress_alone = cli("eval", "--stress")
+    assert stress_alone.returncode == 1 and "--stress adds sequences to --features/--odometry" in stress_alone.stderr
+    unknown = cli("eval", "--odometry", "--stress", "storm")
+    assert unknown.returncode == 1 and "unknown stress condition 'storm'" in unknown.stderr
 
 
 def test_bench_no_stages_skips_the_stereo_stages(cli, brightness_model, tmp_path):
