@@ -19,13 +19,12 @@ Shi–Tomasi corners, with two additions that the synthetic world showed to matt
 * **Detection per grid cell.** ``cv2.goodFeaturesToTrack`` measures every corner against
   the strongest of the whole image, so one high-contrast object on a weak seabed (a survey
   board on fine sand) takes the whole budget. Shi–Tomasi corners are measured against the
-  strongest of their own cell instead (as ORB-SLAM's FAST thresholds are per cell), above
-  an absolute floor that the camera's noise alone does not reach (both on the tracking
-  window's response, Shi and Tomasi's own criterion; a 3x3 block places them), and the budget
-  (``max_features``, tracked and new together) is shared out emptiest cell first. Measured
-  on a rendered sand seabed at a fifth of its contrast with one checkerboard in view
-  (640x480, noise 2 grey levels, JPEG 90): 24 features in 4 of 48 cells before, 250 in 46
-  to 47 of the 47 textured cells after, the cell of flat silt empty.
+  strongest of their own cell instead (as ORB-SLAM's FAST thresholds are per cell), where
+  their tracking window's response stands above what the camera's noise alone reaches,
+  and the budget (``max_features``, tracked and new together) is shared out emptiest cell
+  first. Measured on a rendered sand seabed at a fifth of its contrast with one
+  checkerboard in view (640x480, noise 2 grey levels, JPEG 90): 24 features in 4 of 48
+  cells before, 250 in 47 of the 47 textured cells after, the cell of flat silt empty.
 
 Measured on the synthetic world (training families only: sand_ripples, pebbles, cobbles,
 flat_rock, mixed_bright, two scenes each; seagrass and boulders are held out), 640x480, a
@@ -522,15 +521,11 @@ def shi_tomasi_cell_corners(grey: np.ndarray, allowed: np.ndarray | None, *, gri
     corner of the whole image, so one high-contrast object (a survey target on fine sand)
     raises the bar above every corner of the seabed around it. Here each cell's corners
     are measured against that cell's own strongest, as ORB-SLAM detects FAST corners per
-    cell with a threshold of their own; the floor keeps a cell without usable texture
-    empty instead of filling it with the strongest of its noise.
-
-    Corners are the pixels whose smaller structure-tensor eigenvalue over ``block_size``
-    (``cv2.cornerMinEigenVal``) is the largest within ``min_distance_px`` (a square
-    neighbourhood): a small block places them where the texture turns. How good a corner
-    is for tracking is Shi and Tomasi's own criterion, the smaller eigenvalue over the
-    tracking window (``window_px``): the cells' thresholds, the floor and the order are
-    that response.
+    cell with a threshold of their own, and kept ``min_distance_px`` apart strongest first
+    as goodFeaturesToTrack keeps them (across cell borders too). The floor keeps a cell
+    without usable texture empty instead of filling it with the strongest of its noise: it
+    judges the tracking window (``window_px``), Shi and Tomasi's own criterion of a good
+    feature, not the small block that places the corner.
 
     Args:
         grey: ``(H, W) uint8``.
@@ -538,37 +533,50 @@ def shi_tomasi_cell_corners(grey: np.ndarray, allowed: np.ndarray | None, *, gri
         grid: ``(columns, rows)`` of the cells.
         quality_level: share of its cell's strongest corner a corner must reach.
         min_distance_px: least distance between two corners.
-        block_size: the structure tensor's window that places corners, as OpenCV's.
-        window_px: the tracking window that judges them.
-        floor: ``floor(rows, columns)`` gives the least window response ``(N,)`` a corner
-            at those pixels must have, or None for no floor.
+        block_size: the structure tensor's window of the corner response, as OpenCV's.
+        window_px: the tracking window the floor judges.
+        floor: ``floor(rows, columns)`` gives the least response ``(N,)`` of the tracking
+            window a corner at those pixels must have, or None for no floor.
 
     Returns:
-        ``(N, 2) float32`` corner positions and ``(N,) float32`` their window responses
-        (in OpenCV's units for uint8 images: mean squared gradient / 255^2), strongest first.
+        ``(N, 2) float32`` corner positions and ``(N,) float32`` their responses (the
+        smaller structure-tensor eigenvalue over ``block_size``, ``cv2.cornerMinEigenVal``
+        in its units for uint8 images), strongest first.
     """
     placing = cv2.cornerMinEigenVal(grey, block_size, ksize=3)
-    if allowed is not None:
-        placing[allowed == 0] = 0.0
-    reach = max(1, int(math.floor(min_distance_px)))
-    neighbourhood = cv2.dilate(placing, np.ones((2 * reach + 1, 2 * reach + 1), np.uint8))
-    rows, columns = np.nonzero((placing >= neighbourhood) & (placing > 0.0))
-    if len(rows) == 0:
-        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
-    values = cv2.cornerMinEigenVal(grey, window_px, ksize=3)[rows, columns]
-    if floor is not None:
-        above = values >= floor(rows, columns)
-        rows, columns, values = rows[above], columns[above], values[above]
     height, width = grey.shape
     grid_cols, grid_rows = grid
+    # goodFeaturesToTrack keeps the corners apart (strongest first, across cell borders
+    # too); its own threshold is set at the lowest of the cells' thresholds, which are
+    # applied after it.
+    lowest, strongest = np.inf, 0.0
+    for row in range(grid_rows):
+        for column in range(grid_cols):
+            top, bottom = row * height // grid_rows, (row + 1) * height // grid_rows
+            left, right = column * width // grid_cols, (column + 1) * width // grid_cols
+            cell_allowed = None if allowed is None else allowed[top:bottom, left:right]
+            best = cv2.minMaxLoc(placing[top:bottom, left:right], cell_allowed)[1]
+            if best > 0.0:
+                lowest, strongest = min(lowest, best), max(strongest, best)
+    if not strongest > 0.0:
+        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+    level = max(quality_level * lowest / strongest, 1e-6)
+    corners = cv2.goodFeaturesToTrack(grey, 0, level, min_distance_px, mask=allowed, blockSize=block_size)
+    if corners is None:
+        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+    points = corners.reshape(-1, 2).astype(np.float32)
+    columns = np.clip(np.rint(points[:, 0]).astype(np.intp), 0, width - 1)
+    rows = np.clip(np.rint(points[:, 1]).astype(np.intp), 0, height - 1)
+    values = placing[rows, columns]
+    keep = np.ones(len(points), bool)
+    if floor is not None:
+        keep = cv2.cornerMinEigenVal(grey, window_px, ksize=3)[rows, columns] >= floor(rows, columns)
     cells = (rows * grid_rows // height) * grid_cols + columns * grid_cols // width
-    strongest = np.zeros(grid_cols * grid_rows, np.float32)
-    np.maximum.at(strongest, cells, values)
-    kept = values >= np.float32(quality_level) * strongest[cells]
-    rows, columns, values = rows[kept], columns[kept], values[kept]
-    order = np.argsort(-values, kind="stable")
-    points = np.column_stack([columns[order], rows[order]]).astype(np.float32)
-    return points, values[order].astype(np.float32)
+    cell_strongest = np.zeros(grid_cols * grid_rows, np.float32)
+    np.maximum.at(cell_strongest, cells[keep], values[keep])
+    keep &= values >= np.float32(quality_level) * cell_strongest[cells]
+    order = np.flatnonzero(keep)[np.argsort(-values[keep], kind="stable")]
+    return points[order], values[order].astype(np.float32)
 
 
 @functools.lru_cache(maxsize=8)
@@ -803,12 +811,11 @@ def _shi_tomasi(prepared: PreparedImage, config: FeatureConfig,
         # window's response (the smaller eigenvalue of its gradients' scatter), which for
         # noise of standard deviation s is s^2 times that of unit noise: a window below it
         # holds no texture that Lucas–Kanade could tell from noise, and a cell without such
-        # windows stays empty however weak its neighbours are. (The placing block's own
-        # response would be a poor judge: over 3x3 pixels noise reaches 8 times its mean,
-        # and a floor there empties cells of weak seabed whose windows stand clear of
-        # the noise.) The noise is the
-        # pixel's, after the normalisation scaled it (a dark local mean amplifies noise and
-        # texture alike).
+        # windows stays empty however weak its neighbours are. (The corner's own 3x3
+        # response would be a poor judge: over 9 pixels noise reaches 8 times its mean,
+        # and a floor there empties cells of weak seabed whose windows stand clear of the
+        # noise.) The noise is the pixel's, after the normalisation scaled it (a dark local
+        # mean amplifies noise and texture alike).
         unit = noise_response_quantile(config.klt_window_px) / 255.0**2
 
         def floor(rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
