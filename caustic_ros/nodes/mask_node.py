@@ -24,6 +24,7 @@ import time
 from collections.abc import Callable, Hashable
 from typing import Any
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -139,6 +140,7 @@ class CausticMaskNode(Node):
                 self, CompressedImage if compressed else Image, topic,
                 lambda msg, ch=channel: self._on_image(ch, msg),
                 requested=reliability, depth=depth, label=channel.namespace, requested_by=requested_by)
+        self._warm_up(self._stage.processor)
         self._publishers_lock = threading.Lock()
         self._sync_publishers(self._stage)
         self._qos_timer = self.create_timer(QOS_REFRESH_S, self._refresh_subscriptions)
@@ -167,6 +169,19 @@ class CausticMaskNode(Node):
             f"{self.settings.queue_size} frames, at most {self.settings.max_latency_s:g} s old; {self._workers} "
             f"worker{'s' if self._workers > 1 else ''} of {self._stage.processor.config.threads or 'auto'} "
             f"onnxruntime thread{'s' if self._stage.processor.config.threads != 1 else ''})")
+
+    @staticmethod
+    def _warm_up(processor: MaskProcessor) -> None:
+        """Mask two blank frames before any camera's: onnxruntime's first runs of a session
+        allocate and choose kernels (measured at 640x480 on a busy 2-core machine: 130-200 ms for
+        each of the first four frames, 35 ms after), and a camera's first frames would wait
+        behind them."""
+        blank = np.zeros((480, 640, 3), np.uint8)
+        for index in range(2):
+            try:
+                processor.process(blank, stream="warm-up", stamp_s=float(index))
+            except CausticError:
+                return  # a model that cannot take it fails on the first real frame, with its reason
 
     def _worker_mask_config(self, settings: MaskNodeSettings) -> MaskConfig:
         """The mask stage's configuration, with ``threads`` 0 resolved to the cores shared among

@@ -67,9 +67,11 @@ LOG_THROTTLE_S = 5.0
 QOS_REFRESH_S = 0.5
 #: Frames that arrive before their camera's first camera_info are held for it (a driver
 #: publishes the two together, but DDS delivers each topic on its own and the image may come
-#: first): at most this many pairs per rig, and only this long after the first of them; a
-#: driver that sends no camera_info at all gets its frames failed with the reason after that.
-HELD_BEFORE_INFO = 8
+#: first; measured here, a driver's first camera_info came 0.9 s after its first image, its
+#: first sample waiting for a repair while the reader finished matching the writer): at most
+#: this many pairs per rig (2 s of a 10 Hz camera), and only this long after the first of
+#: them; a driver that sends no camera_info at all gets its frames failed with the reason.
+HELD_BEFORE_INFO = 20
 FIRST_INFO_WAIT_S = 2.0
 #: Images and masks of one camera waiting for each other, by stamp.
 JOIN_DEPTH = 30
@@ -521,8 +523,9 @@ class CausticStereoNode(_StereoNodeBase):
                     self._mono_jumps[camera] += 1
             if jumped:
                 self._warn_jump(key, camera, previous, stamp_ns)
+            # Queued as of its receipt: the latency bound is the whole chain's, not this queue's.
             self._queues.put(_queue_key(key), PairItem(frames=((camera, *parts),), received_at=received_at),
-                             time.monotonic())
+                             received_at)
             return
         with self._pair_lock:
             added = self._pairing[key].add(camera, stamp_ns, (camera, *parts, received_at))
@@ -533,7 +536,7 @@ class CausticStereoNode(_StereoNodeBase):
             return
         frames = tuple(entry[:3] for entry in added.joined.items)
         latest = max(entry[3] for entry in added.joined.items)
-        self._queues.put(_queue_key(key), PairItem(frames=frames, received_at=latest), time.monotonic())
+        self._queues.put(_queue_key(key), PairItem(frames=frames, received_at=latest), latest)
 
     def _warn_jump(self, key: str, camera: str, previous_ns: int | None, stamp_ns: int) -> None:
         back = (previous_ns - stamp_ns) * 1e-9 if previous_ns is not None else 0.0

@@ -21,6 +21,8 @@ def test_a_short_dive_played_twice_is_answered_in_both_passes_and_its_counters_a
     assert result.answered_per_pass == (6, 6) and result.features == result.odometry == 12
     assert result.latency_median_ms is not None and 0 < result.latency_median_ms <= result.latency_max_ms
     feature_node = next(counters for name, counters in result.losses.items() if name.startswith("caustic_feature_node"))
-    assert feature_node["inputs_dropped"] == 0 and "inputs_dropped_unpaired" in feature_node
+    assert "inputs_dropped_unpaired" in feature_node and feature_node["inputs_received"] == 24
+    assert not any(count for key, count in feature_node.items() if key.startswith("inputs_dropped_"))
+    assert result.lost_in_transport == 0
     assert result.odometry_counts["time_jumps"] == "1"
     assert any("2 passes with stamps starting over" in line for line in result.lines())
