@@ -15,6 +15,8 @@ numpy/cv2 only; one tracker per camera, one caller at a time.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -38,6 +40,74 @@ from caustic_ros.errors import ConfigError
 MAX_GAP_S = 1.0
 #: Fewest tracks a fundamental matrix is fitted to (the 8-point algorithm inside RANSAC).
 MIN_TRACKS_FOR_EPIPOLAR_CHECK = 16
+#: Fewest tracks a frame's homography is fitted to (RANSAC over 4-point samples; a few more
+#: than four so that one wrong track cannot make the model).
+MIN_TRACKS_FOR_HOMOGRAPHY = 8
+#: Distance from the frame's homography (px) within which a track counts as following the
+#: frame's motion. Loose: a seabed with relief departs from one plane by its parallax; what
+#: it catches are the tracks that slid along a caustic edge or jumped to a repeated texture.
+HOMOGRAPHY_PX = 3.0
+#: The phase correlation of a frame pair runs at this fraction of the image size: the
+#: shift of a whole frame needs no fine detail, and the FFT costs a quarter.
+SHIFT_SCALE = 0.5
+
+
+def frame_shift(previous: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """``(2,) float32`` the image motion ``(du, dv)`` of a whole frame pair, by phase correlation.
+
+    The first guess of the tracks where no earlier motion predicts them (the first pair
+    after a restart, a sudden change of motion). Lucas–Kanade on the locally normalised
+    image converges only from within a few pixels, and its coarse pyramid levels hold no
+    texture, while the phase correlation of the whole frame finds shifts up to half the
+    image: caustic light covers a share of the frame, the seabed the rest.
+    """
+    small_previous = cv2.resize(previous, None, fx=SHIFT_SCALE, fy=SHIFT_SCALE, interpolation=cv2.INTER_AREA)
+    small_current = cv2.resize(current, None, fx=SHIFT_SCALE, fy=SHIFT_SCALE, interpolation=cv2.INTER_AREA)
+    window = _hanning(small_previous.shape)
+    (du, dv), _ = cv2.phaseCorrelate(small_previous.astype(np.float32), small_current.astype(np.float32), window)
+    return np.array([du, dv], np.float32) / np.float32(SHIFT_SCALE)
+
+
+@functools.lru_cache(maxsize=4)
+def _hanning(shape: tuple[int, int]) -> np.ndarray:
+    return cv2.createHanningWindow((shape[1], shape[0]), cv2.CV_32F)
+
+
+def frame_homography(before: np.ndarray, after: np.ndarray, threshold_px: float = HOMOGRAPHY_PX
+                     ) -> tuple[np.ndarray | None, np.ndarray]:
+    """The frame pair's image motion as one robust homography, and the tracks it explains.
+
+    A seabed seen from a metre is close to a plane, so one homography carries nearly every
+    true track of a frame pair from one frame to the next (and predicts the next pair's).
+
+    Args:
+        before, after: ``(N, 2)`` positions of the tracks in the two frames.
+        threshold_px: RANSAC's inlier distance.
+
+    Returns:
+        ``(3, 3) float64`` homography (None with fewer than :data:`MIN_TRACKS_FOR_HOMOGRAPHY`
+        tracks or no fit) and ``(N,) bool`` its inliers (all False without one).
+    """
+    count = len(before)
+    inliers = np.zeros(count, bool)
+    if count < MIN_TRACKS_FOR_HOMOGRAPHY:
+        return None, inliers
+    a = np.ascontiguousarray(before, np.float64).reshape(-1, 2)
+    b = np.ascontiguousarray(after, np.float64).reshape(-1, 2)
+    homography, flags = cv2.findHomography(a, b, cv2.RANSAC, threshold_px, maxIters=500, confidence=0.99)
+    if homography is None or flags is None or not np.isfinite(homography).all():
+        return None, inliers
+    inliers = flags.ravel() == 1
+    if inliers.sum() < MIN_TRACKS_FOR_HOMOGRAPHY:
+        return None, np.zeros(count, bool)
+    return homography, inliers
+
+
+def transferred(points: np.ndarray, homography: np.ndarray, share: float = 1.0) -> np.ndarray:
+    """``(N, 2) float32``: ``points`` moved by ``share`` of the motion ``homography`` gives them."""
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    moved = cv2.perspectiveTransform(points.reshape(-1, 1, 2), homography).reshape(-1, 2)
+    return (points + share * (moved - points)).astype(np.float32)
 
 
 def consistent_with_one_motion(before: np.ndarray, after: np.ndarray, candidates: np.ndarray,
@@ -85,6 +155,10 @@ class FeatureTracker:
         self._features: Features | None = None
         self._stamp_s: float | None = None
         self._next_id = 0
+        #: The last frame pair's image motion (a homography) and its time span, which
+        #: predict where the next frame's tracks start.
+        self._motion: np.ndarray | None = None
+        self._motion_gap_s: float | None = None
         #: Times the tracks were started over (first frame, size change, time gap).
         self.restarts = 0
 
@@ -93,6 +167,8 @@ class FeatureTracker:
         self._previous = None
         self._features = None
         self._stamp_s = None
+        self._motion = None
+        self._motion_gap_s = None
 
     def track(self, image: np.ndarray, mask: np.ndarray | None, stamp_s: float,
               gain: np.ndarray | None = None) -> Features:
@@ -123,6 +199,8 @@ class FeatureTracker:
                       and previous.shape == prepared.shape and 0.0 < gap <= MAX_GAP_S)
         if not continuing:
             self.restarts += 1
+            self._motion = None
+            self._motion_gap_s = None
         if self.config.tracking == "descriptor":
             result = self._detect_and_match(prepared, features if continuing else None, gap)
         else:
@@ -136,20 +214,70 @@ class FeatureTracker:
 
     def _follow_by_flow(self, previous: PreparedImage, current: PreparedImage, features: Features,
                         gap_s: float) -> Features:
-        config = self.config
-        points, ok = track_points_lk(previous.grey, current.grey, features.points, window_px=config.klt_window_px,
-                                     levels=config.klt_levels)
-        # About half the tracks land on a caustic that moved in: they are dropped before the
-        # (as costly) backward tracks of the forward-backward check, which then run on the rest.
-        ok &= current.support_is_clean(points, support_radii(features.sizes, config))
-        ok = tracks_return(previous.grey, current.grey, features.points, points, ok, window_px=config.klt_window_px,
-                           levels=config.klt_levels, fb_max_px=config.fb_max_px)
-        ok &= consistent_with_one_motion(features.points, points, ok, config.track_ransac_px)
+        # Lucas–Kanade on the locally normalised image converges only from within a few
+        # pixels of the truth (its coarse levels hold no texture), while a survey at close
+        # range moves the image by tens of pixels a frame. Every track therefore starts
+        # from a prediction, as VINS's (IMU) and ORB-SLAM's (motion model) do: the last
+        # pair's homography where there is one, the phase correlation of the frames where
+        # not or where that prediction fails; then the tracks the first pass lost start
+        # again from this pair's own homography.
+        count = len(features)
+        points = features.points.copy()
+        ok = np.zeros(count, bool)
+        tried = []
+        if self._motion is not None and self._motion_gap_s:
+            tried.append(transferred(features.points, self._motion, gap_s / self._motion_gap_s))
+        else:
+            tried.append(features.points + frame_shift(previous.grey, current.grey))
+        self._follow_from(previous, current, features, tried[0], points, ok)
+        if ok.sum() < max(MIN_TRACKS_FOR_EPIPOLAR_CHECK, count // 4) and self._motion is not None:
+            tried.append(features.points + frame_shift(previous.grey, current.grey))
+            self._follow_from(previous, current, features, tried[-1], points, ok)
+        motion, inliers = frame_homography(features.points[ok], points[ok])
+        if motion is not None and not ok.all():
+            self._follow_from(previous, current, features, transferred(features.points, motion), points, ok)
+            motion, inliers = frame_homography(features.points[ok], points[ok])
+        ok = self._verified(features.points, points, ok, motion, inliers)
+        self._motion = motion
+        self._motion_gap_s = gap_s if motion is not None else None
         velocities = (points - features.points) / np.float32(gap_s)
         return Features(points=points[ok], ids=features.ids[ok],
                         descriptors=None if features.descriptors is None else features.descriptors[ok],
                         sizes=features.sizes[ok], responses=features.responses[ok],
                         velocities=velocities[ok].astype(np.float32), ages=(features.ages[ok] + 1).astype(np.int32))
+
+    def _follow_from(self, previous: PreparedImage, current: PreparedImage, features: Features,
+                     guesses: np.ndarray, points: np.ndarray, ok: np.ndarray) -> None:
+        """Track the features not yet in ``ok`` from ``guesses`` ``(N, 2)``; write those that
+        pass into ``points`` and ``ok`` (in place)."""
+        config = self.config
+        todo = np.flatnonzero(~ok)
+        if todo.size == 0:
+            return
+        origin = features.points[todo]
+        found, passed = track_points_lk(previous.grey, current.grey, origin, window_px=config.klt_window_px,
+                                        levels=config.klt_levels, initial=guesses[todo])
+        # About half the tracks land on a caustic that moved in: they are dropped before the
+        # (as costly) backward tracks of the forward-backward check, which then run on the rest.
+        passed &= current.support_is_clean(found, support_radii(features.sizes[todo], config))
+        passed = tracks_return(previous.grey, current.grey, origin, found, passed, window_px=config.klt_window_px,
+                               levels=config.klt_levels, fb_max_px=config.fb_max_px)
+        points[todo[passed]] = found[passed]
+        ok[todo[passed]] = True
+
+    def _verified(self, before: np.ndarray, after: np.ndarray, ok: np.ndarray, motion: np.ndarray | None,
+                  inliers: np.ndarray) -> np.ndarray:
+        """The tracks of ``ok`` that one rigid motion of the camera explains."""
+        config = self.config
+        if ok.sum() >= MIN_TRACKS_FOR_EPIPOLAR_CHECK:
+            return consistent_with_one_motion(before, after, ok, config.track_ransac_px)
+        # Too few tracks for a fundamental matrix (a sudden change, a weak seabed): none
+        # goes through unchecked. Those the frame's homography explains stay; without one
+        # (fewer than its minimum, or no consensus) the tracks cannot be told from noise.
+        keep = np.zeros_like(ok)
+        if motion is not None:
+            keep[np.flatnonzero(ok)[inliers]] = True
+        return keep
 
     def _replenish(self, prepared: PreparedImage, tracked: Features | None) -> Features:
         if tracked is not None and len(tracked) > self.config.max_features:
