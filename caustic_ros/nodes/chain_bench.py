@@ -6,7 +6,10 @@ process, as an integrator runs it, and a *driver* process (``python -m
 caustic_ros.nodes.chain_bench``) that plays the stereo camera: it publishes
 ``/stereo/{left,right}/image_raw`` (bgr8) and ``camera_info`` at camera rate with the
 case's reliability and counts the ``/stereo/features`` and ``/stereo/odometry`` that come
-back, each pair's latency taken from the moment the driver published it. The chain's own
+back, each pair's latency taken from the moment the driver published it. As the mask
+node's load test does, the clock starts once discovery is done both ways: the driver's
+publishers have matched, the chain's outputs are there and the chain has heard the driver's
+camera_info (it comes at camera rate before the first image). The chain's own
 ``/diagnostics`` say where the pairs that got no answer went. With ``restarts`` the driver
 plays the dive again with stamps that start over, as a bag played in a loop or a simulator
 reset does. ``caustic-ros bench`` runs it at the issue's rates.
@@ -293,7 +296,19 @@ def _driver(args: argparse.Namespace) -> dict[str, Any]:
     while time.monotonic() < deadline and not (node.count_publishers("/stereo/odometry")
                                                and node.count_publishers("/stereo/features")):
         rclpy.spin_once(node, timeout_sec=0.1)
-    end = time.monotonic() + 1.0
+    # And the chain has heard camera_info (as drivers do, it comes at camera rate): a newly
+    # matched reader's first sample can wait a second for its repair (measured here: 0.9 s),
+    # which is discovery, not the chain's speed.
+    deadline = time.monotonic() + 15.0
+    while time.monotonic() < deadline and not _calibrated(diagnostics):
+        for camera in CAMERAS:
+            info = info_messages[camera]
+            info.header.stamp.sec, info.header.stamp.nanosec = divmod(int(FIRST_STAMP_S * 1e9) - 10**9, 10**9)
+            info_publishers[camera].publish(info)
+        end = time.monotonic() + 0.1
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.02)
+    end = time.monotonic() + 0.5
     while time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.02)
 
@@ -354,6 +369,15 @@ def _driver(args: argparse.Namespace) -> dict[str, Any]:
         "latency_max_ms": 1e3 * ordered[-1] if ordered else None,
         "losses": losses, "odometry_counts": odometry_counts,
     }
+
+
+def _calibrated(diagnostics: list[Any]) -> bool:
+    """Whether the feature node's latest status says every camera of the rig had a camera_info."""
+    for array in reversed(diagnostics):
+        for status in array.status:
+            if status.name.startswith("caustic_feature_node"):
+                return any(kv.key == "calibrated" and kv.value == "true" for kv in status.values)
+    return False
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -177,6 +177,7 @@ class _StereoNodeBase(Node):
         """Subscribe the camera_info of every camera of ``rigs`` and count per rig."""
         self.rigs = list(rigs)
         self.rig_of = {rig.namespace: rig for rig in self.rigs}
+        self._rig_locks = {rig.namespace: threading.Lock() for rig in self.rigs}
         self.stats = {rig.namespace: FrameStats() for rig in self.rigs}
         cameras = sorted({camera for rig in self.rigs for camera in rig.cameras})
         self._info_inputs = [
@@ -231,36 +232,60 @@ class _StereoNodeBase(Node):
         self.camera_models[camera] = model
         with self._held_lock:
             ready = [key for key, cameras in self._held_cameras.items()
-                     if key in self._held and all(c in self.camera_models for c in cameras)]
-            released = [(key, self._held.pop(key)) for key in ready]
-        for key, items in released:
-            for item in items:
-                self._queues.put(key, item, time.monotonic())
+                     if self._held.get(key) and all(c in self.camera_models for c in cameras)]
+        for key in ready:
+            # A token in a queue of its own, not the held items themselves: put back among the
+            # rig's pairs they could be pushed out of its queue, or overtaken by newer pairs.
+            self._queues.put(_release_key(_rig_key(key)), None, time.monotonic())
 
-    def _held_for_calibration(self, key: str, item: Any, cameras: Sequence[str], inputs: int = 1) -> bool:
-        """Hold ``item`` (worker thread) while one of ``cameras`` has had no camera_info yet.
+    def _work_item(self, queue_key: Any, item: Any, process: Any, inputs: int) -> None:
+        """Run ``process(queue_key, item)`` for one item of a rig (a worker), after the items held
+        for the rig's first camera_info once they may go; hold ``item`` itself while it must wait.
 
-        Returns False once they all have one, and from :data:`FIRST_INFO_WAIT_S` after the first
-        held item on (a driver without camera_info: the frames then fail with the reason).
+        One item of a rig at a time: the token that releases held items comes in a queue of its
+        own and may be taken by another of several shared workers.
         """
+        key = _rig_key(queue_key)
+        rig_queue = _queue_key(key)
+        with self._rig_locks[key]:
+            for earlier in self._due_held(rig_queue, self.rig_of[key].cameras):
+                process(rig_queue, earlier)
+            if queue_key == _release_key(key):
+                return
+            if self._hold(rig_queue, item, self.rig_of[key].cameras, inputs):
+                return
+            process(rig_queue, item)
+
+    def _due_held(self, key: Any, cameras: Sequence[str]) -> list[Any]:
+        """The items held under ``key`` that may go now: every camera has a camera_info, or the
+        first of them has waited :data:`FIRST_INFO_WAIT_S` (a driver without camera_info: they
+        then fail with the reason)."""
+        with self._held_lock:
+            held = self._held.get(key)
+            if not held:
+                return []
+            calibrated = all(camera in self.camera_models for camera in cameras)
+            if not calibrated and time.monotonic() - self._held_since[key] <= FIRST_INFO_WAIT_S:
+                return []
+            return list(self._held.pop(key))
+
+    def _hold(self, key: Any, item: Any, cameras: Sequence[str], inputs: int) -> bool:
+        """Hold ``item`` while one of ``cameras`` has had no camera_info yet, for at most
+        :data:`FIRST_INFO_WAIT_S` after the first held item; returns whether it was held."""
         now = time.monotonic()
         with self._held_lock:
             if all(camera in self.camera_models for camera in cameras):
                 return False
             since = self._held_since.setdefault(key, now)
             if now - since > FIRST_INFO_WAIT_S:
-                timed_out = self._held.pop(key, None)
-            else:
-                held = self._held.setdefault(key, collections.deque())
-                self._held_cameras[key] = tuple(cameras)
-                held.append(item)
-                while len(held) > HELD_BEFORE_INFO:
-                    held.popleft()
-                    self._dropped(_rig_key(key), "before_camera_info", inputs, now)
-                return True
-        for earlier in timed_out or ():
-            self._queues.put(key, earlier, now)
-        return False
+                return False
+            held = self._held.setdefault(key, collections.deque())
+            self._held_cameras[key] = tuple(cameras)
+            held.append(item)
+            while len(held) > HELD_BEFORE_INFO:
+                held.popleft()
+                self._dropped(_rig_key(key), "before_camera_info", inputs, now)
+            return True
 
     def held_count(self, namespace: str) -> int:
         """Items of the rig ``namespace`` held for its first camera_info."""
@@ -382,9 +407,18 @@ class _StereoNodeBase(Node):
         super().destroy_node()
 
 
+def _no_drop(key: Any, reason: str, now: float) -> None:
+    """A release token pushed out by the next: nothing is lost, the next releases the held items."""
+
+
 def _queue_key(namespace: str) -> tuple[str, str]:
     """The key of a rig's queue: apart from the cameras' (a single camera's namespace is its rig's)."""
     return ("rig", namespace)
+
+
+def _release_key(namespace: str) -> tuple[str, str]:
+    """The key of the queue whose tokens release a rig's items held for its first camera_info."""
+    return ("release", namespace)
 
 
 def _rig_key(queue_key: Any) -> str:
@@ -464,16 +498,24 @@ class CausticStereoNode(_StereoNodeBase):
                 self._advertise(f"{rig.namespace}/features_image", BGR8_IMAGE)
         self._qos_timer = self.create_timer(QOS_REFRESH_S, lambda: self._refresh(self._inputs))
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
-        keys = [_queue_key(rig.namespace) for rig in self.rigs]
+        def handle(queue_key: Any, item: Any, queued_at: float) -> None:
+            self._work_item(queue_key, item, self._process, 0 if item is None else len(item.frames))
+
         if workers is None:
-            self._start_worker(FrameQueues(keys, size=settings.queue_size, max_latency_s=settings.max_latency_s,
-                                           on_drop=self._on_queue_drop), self._process)
+            queues = FrameQueues([_queue_key(rig.namespace) for rig in self.rigs], size=settings.queue_size,
+                                 max_latency_s=settings.max_latency_s, on_drop=self._on_queue_drop)
+            for rig in self.rigs:
+                queues.add_queue(_release_key(rig.namespace), size=1, max_latency_s=FIRST_INFO_WAIT_S * 10,
+                                 on_drop=_no_drop)
+            self._start_worker(queues, handle)
         else:
-            for key in keys:
-                self._queues = workers.share_workers(
-                    key, lambda queue_key, item, queued_at: self._handle_safely(self._process, queue_key, item,
-                                                                                 queued_at),
-                    size=settings.queue_size, max_latency_s=settings.max_latency_s, on_drop=self._on_queue_drop)
+            for rig in self.rigs:
+                for key, size, bound, on_drop in ((_queue_key(rig.namespace), settings.queue_size,
+                                                   settings.max_latency_s, self._on_queue_drop),
+                                                  (_release_key(rig.namespace), 1, FIRST_INFO_WAIT_S * 10, _no_drop)):
+                    self._queues = workers.share_workers(
+                        key, lambda queue_key, item, queued_at: self._handle_safely(handle, queue_key, item, queued_at),
+                        size=size, max_latency_s=bound, on_drop=on_drop)
         for rig in self.rigs:
             topics = sorted(f"{rig.namespace}/{name}" for (of, name) in self.runner.outputs() if of == rig)
             self.get_logger().info(f"{' + '.join(stage.name for stage in self.runner.stages(rig))} on "
@@ -549,15 +591,10 @@ class CausticStereoNode(_StereoNodeBase):
             return self._mono_jumps[rig.left]
         return self._pairing[rig.namespace].jumps
 
-    def _process(self, queue_key: Any, item: PairItem, queued_at: float) -> None:
+    def _process(self, queue_key: Any, item: PairItem) -> None:
         key = _rig_key(queue_key)
         rig = self.rig_of[key]
         received_at = item.received_at
-        calibrated_in_frames = all(isinstance(first, Frame) and first.camera_model is not None
-                                   for _, first, _ in item.frames)
-        if not calibrated_in_frames and self._held_for_calibration(queue_key, item, rig.cameras,
-                                                                   inputs=len(item.frames)):
-            return
         frames: list[tuple[Frame, MaskResult]] = []
         for camera, first, second in item.frames:
             if isinstance(first, Frame):
@@ -646,10 +683,14 @@ class CausticOdometryNode(_StereoNodeBase):
         self._qos_timer = self.create_timer(QOS_REFRESH_S, lambda: self._refresh(self._info_inputs))
         self._diagnostics_timer = self.create_timer(1.0, self._publish_diagnostics)
         self._tf = _tf_broadcaster(self)
-        self._start_worker(FrameQueues([_queue_key(rig.namespace) for rig in self.rigs], size=settings.queue_size,
-                                       max_latency_s=settings.max_latency_s,
-                                       on_drop=lambda key, reason, now: self._dropped(_rig_key(key), reason, 1, now)),
-                           self._process)
+        queues = FrameQueues([_queue_key(rig.namespace) for rig in self.rigs], size=settings.queue_size,
+                             max_latency_s=settings.max_latency_s,
+                             on_drop=lambda key, reason, now: self._dropped(_rig_key(key), reason, 1, now))
+        for rig in self.rigs:
+            queues.add_queue(_release_key(rig.namespace), size=1, max_latency_s=FIRST_INFO_WAIT_S * 10,
+                             on_drop=_no_drop)
+        self._start_worker(queues, lambda queue_key, item, queued_at: self._work_item(
+            queue_key, item, lambda key, received: self._process(key, *received), 1))
         for rig in self.rigs:
             self.get_logger().info(f"odometry on {rig.namespace}/features -> {rig.namespace}/odometry"
                                    + ("" if self._tf else " (tf2 not importable: no odom -> camera transform)"))
@@ -660,14 +701,14 @@ class CausticOdometryNode(_StereoNodeBase):
         return self.stages[self.rigs[0].namespace]
 
     def _on_features(self, key: str, msg: PointCloud) -> None:
-        self.stats[key].received(time.monotonic())
-        self._queues.put(_queue_key(key), msg, time.monotonic())
+        now = time.monotonic()
+        self.stats[key].received(now)
+        # With its receipt: a message held for the first camera_info keeps its latency.
+        self._queues.put(_queue_key(key), (msg, now), now)
 
     def _process(self, queue_key: Any, msg: PointCloud, received_at: float) -> None:
         key = _rig_key(queue_key)
         rig = self.rig_of[key]
-        if self._held_for_calibration(queue_key, msg, rig.cameras):
-            return
         stage = self.stages[key]
         try:
             ids, left_uv, right_uv = stereo_points_from_cloud(msg)

@@ -282,3 +282,38 @@ def test_the_feature_node_joins_masks_and_pairs_anew_when_the_stamps_start_over(
     assert len({s for p, s in answers if p == 1}) == 5
     text = log.read_text()
     assert len(re.findall(r"\[WARN\].*time jumped back", text)) == 1, text
+
+
+def test_more_pairs_than_the_queue_holds_wait_for_a_late_first_camera_info_and_are_all_answered(
+        peer: Any, domain_id: int, tmp_path: Path, rendered_dive: Any) -> None:
+    from sensor_msgs.msg import PointCloud
+
+    sequence, samples = rendered_dive
+    log = tmp_path / "feature.log"
+    process = start([*FEATURE_NODE, "--ros-args", "-p", "queue_size:=2", *PATIENT], domain_id, log)
+    answers: list[int] = []
+    peer.node.create_subscription(PointCloud, "/stereo/features", lambda m: answers.append(stamp(m)),
+                                  reliable_qos(10))
+    left = Camera(peer, LEFT, sequence.left_camera, masks=True)
+    right = Camera(peer, RIGHT, sequence.right_camera, masks=True)
+    try:
+        assert peer.spin_until(lambda: left.connected() and right.connected() or process.poll() is not None, 40.0), \
+            log.read_text()
+        peer.spin_for(1.0)
+        sent = []
+        for index, sample in enumerate(samples[:7]):
+            stamp_ns = BASE_NS + int(round(sample.stamp_s * 1e9))
+            # The first camera_info comes with the sixth pair, as DDS may deliver a driver's
+            # first camera_info a second late; three times as many pairs as the queue holds wait.
+            for camera, frame in ((left, sample.left), (right, sample.right)):
+                if index >= 5:
+                    camera.info.publish(info_message(camera.model, stamp_ns, camera.frame_id))
+                camera.image.publish(image_message(frame.image, "bgr8", stamp_ns, camera.frame_id))
+                camera.mask.publish(image_message(frame.mask, "mono8", stamp_ns, camera.frame_id))
+            sent.append(stamp_ns)
+            peer.spin_for(0.15)
+        assert peer.spin_until(lambda: set(sent) <= set(answers), 20.0), (answers, log.read_text())
+        assert answers == sorted(answers)  # in order: the held pairs before the newer ones
+    finally:
+        stop(process)
+    assert "dropped inputs" not in log.read_text()
