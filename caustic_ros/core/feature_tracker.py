@@ -269,15 +269,18 @@ class FeatureTracker:
                   inliers: np.ndarray) -> np.ndarray:
         """The tracks of ``ok`` that one rigid motion of the camera explains."""
         config = self.config
-        if ok.sum() >= MIN_TRACKS_FOR_EPIPOLAR_CHECK:
-            return consistent_with_one_motion(before, after, ok, config.track_ransac_px)
-        # Too few tracks for a fundamental matrix (a sudden change, a weak seabed): none
-        # goes through unchecked. Those the frame's homography explains stay; without one
-        # (fewer than its minimum, or no consensus) the tracks cannot be told from noise.
-        keep = np.zeros_like(ok)
+        # The homography's inliers are checked always, the fundamental matrix's where there
+        # are tracks enough to fit one. A seabed is close to a plane, and for a plane a
+        # fundamental matrix is degenerate: RANSAC then finds one of a family of matrices
+        # that all explain the plane, and tracks that slid along a caustic edge pass it
+        # (10 % of the tracks of a flat weak seabed, 0.2 % under both checks). Too few
+        # tracks for a homography cannot be told from noise: none passes unchecked.
+        explained = np.zeros_like(ok)
         if motion is not None:
-            keep[np.flatnonzero(ok)[inliers]] = True
-        return keep
+            explained[np.flatnonzero(ok)[inliers]] = True
+        if explained.sum() >= MIN_TRACKS_FOR_EPIPOLAR_CHECK:
+            explained = consistent_with_one_motion(before, after, explained, config.track_ransac_px)
+        return explained
 
     def _replenish(self, prepared: PreparedImage, tracked: Features | None) -> Features:
         if tracked is not None and len(tracked) > self.config.max_features:
