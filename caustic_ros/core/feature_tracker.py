@@ -1,7 +1,9 @@
 """Features with persistent ids over a camera stream, kept off caustics (VINS-style front end).
 
 Each frame, the previous frame's features are followed into the new one (pyramidal
-Lucas–Kanade with a forward–backward check, or cross-checked descriptor matching),
+Lucas–Kanade with a forward–backward check, started where the last frame pair's motion
+predicts each feature, or cross-checked descriptor matching), checked against one
+homography and one fundamental matrix of the pair,
 tracks whose descriptor support now touches a caustic are dropped — caustics move with
 the waves and sweep over tracked features — and the cells left emptiest get new
 features. ``max_features`` caps tracked and new together: where the tracks alone exceed
@@ -222,17 +224,26 @@ class FeatureTracker:
         # not or where that prediction fails; then the tracks the first pass lost start
         # again from this pair's own homography.
         count = len(features)
-        points = features.points.copy()
-        ok = np.zeros(count, bool)
-        tried = []
-        if self._motion is not None and self._motion_gap_s:
-            tried.append(transferred(features.points, self._motion, gap_s / self._motion_gap_s))
+        predicted = self._motion is not None and self._motion_gap_s
+        if predicted:
+            assert self._motion is not None and self._motion_gap_s is not None
+            guesses = transferred(features.points, self._motion, gap_s / self._motion_gap_s)
         else:
-            tried.append(features.points + frame_shift(previous.grey, current.grey))
-        self._follow_from(previous, current, features, tried[0], points, ok)
-        if ok.sum() < max(MIN_TRACKS_FOR_EPIPOLAR_CHECK, count // 4) and self._motion is not None:
-            tried.append(features.points + frame_shift(previous.grey, current.grey))
-            self._follow_from(previous, current, features, tried[-1], points, ok)
+            guesses = features.points + frame_shift(previous.grey, current.grey)
+        points, ok, explained = self._pass_from(previous, current, features, guesses)
+        # A first guess that is wrong by more than Lucas–Kanade's reach leaves tracks where
+        # they started, and a forward-backward check cannot tell those from true ones (the
+        # backward track starts where the forward one ended up). What gives them away is
+        # that they disagree on the frame's motion: where few tracks agree on one
+        # homography, the frames' own shift is tried as well and the pass that more tracks
+        # agree on is kept.
+        enough = max(MIN_TRACKS_FOR_EPIPOLAR_CHECK, count // 4, int(0.5 * ok.sum()))
+        if predicted and explained.sum() < enough:
+            shifted = self._pass_from(previous, current, features, features.points + frame_shift(previous.grey,
+                                                                                                   current.grey))
+            if shifted[2].sum() > explained.sum():
+                points, ok, explained = shifted
+        ok = explained
         motion, inliers = frame_homography(features.points[ok], points[ok])
         if motion is not None and not ok.all():
             self._follow_from(previous, current, features, transferred(features.points, motion), points, ok)
@@ -245,6 +256,18 @@ class FeatureTracker:
                         descriptors=None if features.descriptors is None else features.descriptors[ok],
                         sizes=features.sizes[ok], responses=features.responses[ok],
                         velocities=velocities[ok].astype(np.float32), ages=(features.ages[ok] + 1).astype(np.int32))
+
+    def _pass_from(self, previous: PreparedImage, current: PreparedImage, features: Features,
+                   guesses: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every feature tracked from ``guesses``: positions ``(N, 2)``, the tracks that
+        passed ``(N,) bool``, and those of them one homography explains ``(N,) bool``."""
+        points = features.points.copy()
+        ok = np.zeros(len(features), bool)
+        self._follow_from(previous, current, features, guesses, points, ok)
+        explained = np.zeros_like(ok)
+        _, inliers = frame_homography(features.points[ok], points[ok])
+        explained[np.flatnonzero(ok)[inliers]] = True
+        return points, ok, explained
 
     def _follow_from(self, previous: PreparedImage, current: PreparedImage, features: Features,
                      guesses: np.ndarray, points: np.ndarray, ok: np.ndarray) -> None:
@@ -261,7 +284,7 @@ class FeatureTracker:
         # (as costly) backward tracks of the forward-backward check, which then run on the rest.
         passed &= current.support_is_clean(found, support_radii(features.sizes[todo], config))
         passed = tracks_return(previous.grey, current.grey, origin, found, passed, window_px=config.klt_window_px,
-                               levels=config.klt_levels, fb_max_px=config.fb_max_px)
+                               levels=config.klt_levels, fb_max_px=config.fb_max_px, initial=guesses[todo])
         points[todo[passed]] = found[passed]
         ok[todo[passed]] = True
 

@@ -640,7 +640,8 @@ def track_points_lk(previous: np.ndarray, current: np.ndarray, points: np.ndarra
 
 def tracks_return(previous: np.ndarray, current: np.ndarray, points: np.ndarray, tracked: np.ndarray,
                   candidates: np.ndarray, *, window_px: int, levels: int, fb_max_px: float,
-                  iterations: int = LK_ITERATIONS, epsilon_px: float = LK_EPSILON_PX) -> np.ndarray:
+                  iterations: int = LK_ITERATIONS, epsilon_px: float = LK_EPSILON_PX,
+                  initial: np.ndarray | None = None) -> np.ndarray:
     """The forward–backward check of :func:`track_points_lk`, run on the candidate tracks only.
 
     Each candidate is tracked back from ``tracked`` in ``current`` to ``previous`` (starting
@@ -654,6 +655,11 @@ def tracks_return(previous: np.ndarray, current: np.ndarray, points: np.ndarray,
         candidates: ``(N,) bool`` tracks to check; the others come back False.
         window_px, levels, iterations, epsilon_px: as the forward tracks.
         fb_max_px: largest distance of a returning track from its origin.
+        initial: ``(N, 2)`` where each forward track started in ``current`` (its first
+            guess), or None where it started at its origin. The backward track starts as
+            far from the origin as the forward track ended from its first guess: from the
+            origin itself, a track that a wrong first guess left on the wrong texture would
+            fall back into the origin's own minimum and pass for a true one.
 
     Returns:
         ``(N,) bool``: candidates that came back.
@@ -664,8 +670,12 @@ def tracks_return(previous: np.ndarray, current: np.ndarray, points: np.ndarray,
         return ok
     origin = np.ascontiguousarray(np.asarray(points, np.float32).reshape(-1, 2)[index]).reshape(-1, 1, 2)
     start = np.ascontiguousarray(np.asarray(tracked, np.float32).reshape(-1, 2)[index]).reshape(-1, 1, 2)
+    back_guess = origin.copy()
+    if initial is not None:
+        guess = np.asarray(initial, np.float32).reshape(-1, 2)[index].reshape(-1, 1, 2)
+        back_guess = np.ascontiguousarray(origin + (start - guess), np.float32)
     criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, iterations, epsilon_px)
-    back, back_status, _ = cv2.calcOpticalFlowPyrLK(current, previous, start, origin.copy(),
+    back, back_status, _ = cv2.calcOpticalFlowPyrLK(current, previous, start, back_guess,
                                                     winSize=(window_px, window_px), maxLevel=levels,
                                                     flags=cv2.OPTFLOW_USE_INITIAL_FLOW, criteria=criteria)
     error = np.linalg.norm((back - origin).reshape(-1, 2), axis=1)
