@@ -42,8 +42,9 @@ STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
                   "queue size)", 1, 100, read_only=True),
     ParameterSpec("sync_slop_s", 0.01, "largest stamp difference of a left and right image of one pair "
                   "(message_filters' slop)", 0.0, 1.0, read_only=True),
-    ParameterSpec("queue_size", 4, "stereo pairs (frames of a single camera) waiting for the stages, per rig; a "
-                  "full queue drops its oldest pair, counted", 1, 100, read_only=True),
+    ParameterSpec("queue_size", 8, "stereo pairs (frames of a single camera) waiting for the stages, per rig; a "
+                  "full queue drops its oldest pair, counted (as many as the mask node keeps per camera, so that "
+                  "a burst it masks whole also queues whole)", 1, 100, read_only=True),
     ParameterSpec("max_latency_s", 0.5, "a pair received (its later frame) longer ago than this when its turn comes "
                   "is dropped and counted", 0.01, 60.0),
     ParameterSpec("feature_detector", FeatureConfig.detector, "detector of new features", choices=DETECTORS,
