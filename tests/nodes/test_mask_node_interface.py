@@ -67,7 +67,7 @@ def test_best_effort_and_reliable_publishers_both_get_masks(peer: Any, start_nod
         assert (mask.header.stamp.sec, mask.width) == (msg.header.stamp.sec, 64)
         assert mask_array(mask)[:, :10].min() == 255
     status = camera_status(diagnostics, "/driver_be")
-    assert status is not None and status["qos"] == "best_effort depth 5 (auto: 1 publisher, best_effort)"
+    assert status is not None and status["qos"] == "best_effort depth 10 (auto: 1 publisher, best_effort)"
     assert status["incompatible_publishers"] == "0"
     assert "/driver_be/image_raw subscribed best_effort" in node.log()
 
@@ -213,13 +213,13 @@ def test_the_subscription_follows_publishers_as_they_come_and_go(peer: Any, star
         return status["qos"] if status else ""
 
     reliable = peer.node.create_publisher(Image, "/cam/image_raw", reliable_qos())
-    assert peer.spin_until(lambda: qos() == "reliable depth 5 (auto: 1 publisher, reliable)", 30.0), (qos(), node.log())
+    assert peer.spin_until(lambda: qos() == "reliable depth 10 (auto: 1 publisher, reliable)", 30.0), (qos(), node.log())
     sensor = peer.node.create_publisher(Image, "/cam/image_raw", best_effort_qos())
-    assert peer.spin_until(lambda: qos().startswith("best_effort depth 5 (auto: 2 publishers"), 15.0), qos()
+    assert peer.spin_until(lambda: qos().startswith("best_effort depth 10 (auto: 2 publishers"), 15.0), qos()
     publish_until_masked(peer, sensor, masks, image_msg(bright_left_half(), "bgr8", 1))
     publish_until_masked(peer, reliable, masks, image_msg(bright_left_half(), "bgr8", 2))
     peer.node.destroy_publisher(sensor)
-    assert peer.spin_until(lambda: qos() == "reliable depth 5 (auto: 1 publisher, reliable)", 15.0), qos()
+    assert peer.spin_until(lambda: qos() == "reliable depth 10 (auto: 1 publisher, reliable)", 15.0), qos()
     assert "offer both reliable and best_effort; subscribed best effort" in node.log()
 
 
