@@ -57,11 +57,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--correction-runs", type=int, default=3,
                         help="timed keyframe corrections per size (median reported)")
     parser.add_argument("--no-live", action="store_true",
-                        help="skip the live node runs (frame loss per QoS pairing, latency and memory over DDS)")
+                        help="skip the live runs: the mask node (frame loss per QoS pairing, latency and memory over "
+                             "DDS) and the whole chain")
     parser.add_argument("--live-seconds", type=float, default=8.0, help="seconds each live pairing streams")
     parser.add_argument("--live-rate", type=float, default=10.0, help="stereo frames per second of the live runs")
     parser.add_argument("--no-chain", action="store_true",
-                        help="skip the live chain load test (caustic-ros run fed a stereo driver over DDS)")
+                        help="skip the live chain load test (caustic-ros run fed a stereo driver over DDS) but not the "
+                             "mask node's")
     parser.add_argument("--chain-only", action="store_true", help="run only the live chain load test")
     parser.add_argument("--chain-rates", type=_rates, default=[10.0], metavar="HZ[,HZ...]",
                         help="stereo pairs per second of the chain runs (default 10)")
@@ -122,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         results["correction"] = _correction(args)
     if not args.no_live:
         results["live_node"] = _live_pairings(args, args.sizes)
-    if not args.no_chain:
+    if not (args.no_live or args.no_chain):
         results["live_chain"] = _live_chain(args)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
