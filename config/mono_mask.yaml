@@ -89,7 +89,7 @@
     feature_margin_scale: 1.0
     # Divide the image by its local mean first (the light between caustic lines changes too).
     feature_normalise: true
-    # With a light-field model: divide its caustic gain out instead.
-    feature_flatten: false
+    # With a light-field model (the shipped one): divide its caustic gain out first, then normalise.
+    feature_flatten: true
     # Also publish <cam>/features_image (bgr8) with the features drawn.
     publish_features_image: false

@@ -101,9 +101,9 @@
     feature_margin_scale: 1.0
     # Divide the image by its local mean first (the light between caustic lines changes too).
     feature_normalise: true
-    # With a light-field model: divide its caustic gain out instead (the measured default is
-    # in docs/ARCHITECTURE.md).
-    feature_flatten: false
+    # With a light-field model (the shipped one): divide its caustic gain out first, then
+    # normalise; where caustics are the seabed's strongest texture, tracks follow the seabed.
+    feature_flatten: true
     # Also publish <rig>/features_image (bgr8) with the features drawn.
     publish_features_image: false
     # frame_id of <rig>/odometry and <rig>/path.

@@ -85,9 +85,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "> 1 px off the truth; alone or with --features/--odometry")
     parser.add_argument("--sweep-frames", type=int, default=None,
                         help="with --stereo-sweep: stereo pairs per altitude and family (default 5)")
-    parser.add_argument("--feature-flatten", action="store_true",
+    parser.add_argument("--feature-flatten", action=argparse.BooleanOptionalAction, default=True,
                         help="with --features/--odometry: the features divide the light-field model's caustic gain "
-                             "out instead of normalising by the local mean (the feature_flatten parameter)")
+                             "out before normalising by the local mean (the feature_flatten parameter; default on; "
+                             "--no-feature-flatten only normalises)")
     parser.add_argument("--correction", action="store_true",
                         help="the keyframe corrector instead of the masks: residual caustic light, fidelity and "
                              "untouched pixels of a left keyframe corrected from earlier left and right keyframes, "

@@ -75,8 +75,9 @@ class StereoEvaluationConfig:
         speed_mps: forward speed of the moving rig.
         model_path: ONNX model of the mask stage; empty for the shipped one.
         threads: onnxruntime threads of the mask stage.
-        feature_flatten: the features divide a light-field model's caustic gain out instead of
-            normalising by the local mean (``feature_flatten``); the model must predict gain.
+        feature_flatten: the features divide a light-field model's caustic gain out before
+            normalising by the local mean (``feature_flatten``, the default); off, they only
+            normalise. A mask-only model gives no gain: its frames are only normalised.
         stress: names of the stress conditions to run beside the families
             (:data:`~caustic_ros.evaluation.stress_conditions.STRESS_NAMES`), each ``sequences`` times.
         stress_seconds: duration of each stress sequence; None for each condition's own.
@@ -95,7 +96,7 @@ class StereoEvaluationConfig:
     speed_mps: float = DEFAULT_SPEED_MPS
     model_path: str = ""
     threads: int = 2
-    feature_flatten: bool = False
+    feature_flatten: bool = True
     stress: tuple[str, ...] = ()
     stress_seconds: float | None = None
     sweep: bool = False
@@ -223,9 +224,8 @@ class StereoEvaluation:
 
         self.config = config
         self.processor = MaskProcessor(MaskConfig(model_path=config.model_path, threads=config.threads))
-        if config.feature_flatten and not self.processor.predicts_gain:
-            msg = "feature flattening needs a light-field model (contract output log_gain)"
-            raise ConfigError(msg)
+        #: The features divide the gain out: asked for, and a light-field model to give it.
+        self.flattens = config.feature_flatten and self.processor.predicts_gain
         model = evaluated_model(self.processor, config.families)
         self.model_name, self.trained_on, self.families = model.name, model.trained_on, model.families
 
@@ -238,7 +238,7 @@ class StereoEvaluation:
         lines = [f"model {self.model_name}; trained on: {self.trained_on}",
                  f"stereo evaluation ({', '.join(parts)}) on: {', '.join(self.families)}; {config.sequences} "
                  f"sequences per family, {config.seconds:g} s at 10 Hz, {width}x{height}, seeds from {config.seed}; "
-                 f"features {'flatten the light field' if config.feature_flatten else 'normalise by the local mean'}"]
+                 f"features {'flatten the light field, then ' if self.flattens else ''}normalise by the local mean"]
         if config.stress:
             from caustic_ros.evaluation.stress_conditions import stress_condition
 

@@ -56,7 +56,8 @@ STEREO_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("feature_normalise", FeatureConfig.normalise, "divide the image by its local mean before "
                   "detecting and tracking (the light between caustic lines changes too)", read_only=True),
     ParameterSpec("feature_flatten", FeatureConfig.flatten, "with a light-field model: divide its caustic gain out "
-                  "of the image before detecting and tracking, instead of feature_normalise", read_only=True),
+                  "of the image before feature_normalise, so tracks follow the seabed where caustics are its "
+                  "strongest texture", read_only=True),
     ParameterSpec("publish_features_image", False, "also publish <rig>/features_image (bgr8): the left image with "
                   "its features, filled where they found a stereo match"),
     ParameterSpec("odom_frame", "odom", "frame_id of <rig>/odometry and <rig>/path", read_only=True),
