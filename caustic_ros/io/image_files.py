@@ -33,7 +33,7 @@ def read_image(path: Path) -> np.ndarray:
         msg = f"cannot read image {path}: {reason}"
         raise ImageEncodingError(msg) from None
     image = None
-    if data:  # cv2.imdecode raises on an empty buffer instead of returning None
+    if data and not _png_without_header(data):  # cv2.imdecode raises on an empty buffer instead of returning None
         # A malformed PNG makes OpenCV's decoder print lines of its own; the error below says it.
         level = cv2.getLogLevel() if hasattr(cv2, "getLogLevel") else None
         if level is not None:
@@ -49,6 +49,16 @@ def read_image(path: Path) -> np.ndarray:
         msg = f"cannot read image {path}: not an image OpenCV can decode"
         raise ImageEncodingError(msg)
     return image
+
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_HEADER_CHUNK = b"\x00\x00\x00\x0dIHDR"  # every PNG's first chunk: 13 bytes of IHDR
+
+
+def _png_without_header(data: bytes) -> bool:
+    """A PNG signature not followed by its header chunk: libpng would say so on stderr itself,
+    past any log level of OpenCV's (OpenCV 4.6 leaves libpng's error handler in place)."""
+    return data.startswith(_PNG_SIGNATURE) and data[8:16] != _PNG_HEADER_CHUNK
 
 
 def write_png(path: Path, image: np.ndarray) -> None:
