@@ -128,6 +128,17 @@ def read_like_vins_fusion(msg: Any) -> dict[int, dict[int, tuple[float, ...]]]:
     return features
 
 
+def dropped(diagnostics: list[Any]) -> dict[str, str]:
+    """The last drop counters each node reported, for a failure's message."""
+    counts: dict[str, str] = {}
+    for array in diagnostics:
+        for status in array.status:
+            for kv in status.values:
+                if "dropped" in kv.key or kv.key in ("pairs_failed", "last_error"):
+                    counts[f"{status.name}: {kv.key}"] = kv.value
+    return counts
+
+
 def test_run_chains_masks_features_and_odometry_and_a_vins_reader_gets_both_cameras(
         peer: Any, domain_id: int, tmp_path: Path, rendered_dive: Any) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
@@ -135,8 +146,10 @@ def test_run_chains_masks_features_and_odometry_and_a_vins_reader_gets_both_came
     from sensor_msgs.msg import PointCloud
 
     sequence, samples = rendered_dive
-    process = start([*CAUSTIC_ROS, "run", "--ros-args", "-p", "segmenter:=threshold", "-p", "threads:=1"],
-                    domain_id, tmp_path / "run.log")
+    # What is tested is the chaining; the rate is the bench's. A loaded CI machine must not drop
+    # a pair as late, so the latency bound is generous here.
+    process = start([*CAUSTIC_ROS, "run", "--ros-args", "-p", "segmenter:=threshold", "-p", "threads:=1",
+                     "-p", "max_latency_s:=5.0"], domain_id, tmp_path / "run.log")
     features: list[Any] = []
     odometry: list[Any] = []
     paths: list[Any] = []
@@ -155,7 +168,7 @@ def test_run_chains_masks_features_and_odometry_and_a_vins_reader_gets_both_came
             stamps.append(driver.send(sequence, sample))
             peer.spin_for(0.15)
         assert peer.spin_until(lambda: len(odometry) >= len(samples) - 2, 30.0), \
-            (len(features), len(odometry), (tmp_path / "run.log").read_text())
+            (len(features), len(odometry), dropped(diagnostics), (tmp_path / "run.log").read_text())
     finally:
         returncode = stop(process)
     assert returncode == 0, (tmp_path / "run.log").read_text()
