@@ -300,13 +300,11 @@ def relative_pose_error(estimated: StampedPoses, truth: StampedPoses, *, delta_s
         second = min(options, key=lambda k: abs(stamps[k] - stamps[first] - delta_s))
         if abs(stamps[second] - stamps[first] - delta_s) > max_difference_s:
             continue
-        true_motion = np.linalg.inv(truth.poses[true_index[first]]) @ truth.poses[true_index[second]]
-        estimated_motion = np.linalg.inv(estimated.poses[estimated_index[first]]) @ estimated.poses[
-            estimated_index[second]]
-        error = np.linalg.inv(true_motion) @ estimated_motion
-        translation_errors.append(float(np.linalg.norm(error[:3, 3])))
-        rotation_errors.append(float(rotation_angle_deg(error[:3, :3])))
-        true_motions.append(float(np.linalg.norm(true_motion[:3, 3])))
+        translation, rotation, travelled_m = _motion_error(truth.poses[true_index[[first, second]]],
+                                                          estimated.poses[estimated_index[[first, second]]])
+        translation_errors.append(translation)
+        rotation_errors.append(rotation)
+        true_motions.append(travelled_m)
     if not translation_errors:
         msg = f"no two paired poses lie {delta_s:g} s apart (within {max_difference_s:g} s)"
         raise GeometryError(msg)
@@ -376,12 +374,10 @@ def distance_relative_pose_error(estimated: StampedPoses, truth: StampedPoses, *
         second = first + 1 + int(np.argmin(np.abs(ahead - delta_m)))
         if abs(travelled[second] - travelled[first] - delta_m) > tolerance:
             continue
-        true_motion = np.linalg.inv(truth.poses[true_index[first]]) @ truth.poses[true_index[second]]
-        estimated_motion = np.linalg.inv(estimated.poses[estimated_index[first]]) @ estimated.poses[
-            estimated_index[second]]
-        error = np.linalg.inv(true_motion) @ estimated_motion
-        translation_errors.append(float(np.linalg.norm(error[:3, 3])))
-        rotation_errors.append(float(rotation_angle_deg(error[:3, :3])))
+        translation, rotation, _ = _motion_error(truth.poses[true_index[[first, second]]],
+                                                 estimated.poses[estimated_index[[first, second]]])
+        translation_errors.append(translation)
+        rotation_errors.append(rotation)
     if not translation_errors:
         msg = (f"no two paired poses lie {delta_m:g} m of travel apart (within {tolerance:g} m): the true path is "
                f"{float(travelled[-1]) if travelled.size else 0.0:.2f} m")
@@ -442,3 +438,12 @@ def evaluate_trajectory(estimated: StampedPoses, truth: StampedPoses, *, name: s
 
 def _number(value: float, decimals: int) -> str:
     return "-" if np.isnan(value) else f"{value:.{decimals}f}"
+
+
+def _motion_error(true_pair: np.ndarray, estimated_pair: np.ndarray) -> tuple[float, float, float]:
+    """RPE of one pair of poses (``(2, 4, 4)`` each, first and second): the translation (m) and
+    rotation (deg) of the estimated relative motion against the true one, and the true motion's length."""
+    true_motion = np.linalg.inv(true_pair[0]) @ true_pair[1]
+    error = np.linalg.inv(true_motion) @ (np.linalg.inv(estimated_pair[0]) @ estimated_pair[1])
+    return (float(np.linalg.norm(error[:3, 3])), float(rotation_angle_deg(error[:3, :3])),
+            float(np.linalg.norm(true_motion[:3, 3])))
